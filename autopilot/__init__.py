@@ -1,0 +1,1 @@
+"""The bundled LQR autopilot (talks to the plant only over MAVLink)."""
