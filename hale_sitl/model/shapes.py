@@ -1,0 +1,89 @@
+"""Galerkin shape functions of the half-wings, Eqs. (44)-(45).
+
+Bending: eigenfunctions of a uniform cantilever beam, Eq. (44),
+
+    U_j(y) = sin(b_j y) - sinh(b_j y)
+             - (sin b_j l + sinh b_j l)/(cos b_j l + cosh b_j l) (cos b_j y - cosh b_j y)
+
+with cos(b_j l) cosh(b_j l) = -1.  Torsion: eigenfunctions of a uniform
+clamped-free shaft, Eq. (45), Psi_j(y) = sin((2j - 1) pi y / (2 l)).
+
+Sign convention (stated once, used everywhere): every bending mode is
+multiplied by the sign of its tip value, so U_j(l) > 0 for all j.  Eq. (44)
+as printed gives U_2(l) < 0; only with the positive-tip convention does a
+root-heavy, positive EI distribution give the negative K_12 of Eq. (46)
+(see ``paper_data.json``).  The amplitude of Eq. (44) is kept (U_1(l) =
+2.724, U_2(l) = 1.964), so modal stiffnesses are directly comparable with
+Eq. (46).  Torsion modes are positive at the tip already.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import brentq
+
+
+def cantilever_roots(n: int) -> np.ndarray:
+    """First ``n`` roots b_j l of cos(x) cosh(x) = -1 (dimensionless)."""
+    roots = []
+    for j in range(1, n + 1):
+        guess = (2 * j - 1) * np.pi / 2
+        # Root lies within (guess - 0.5, guess + 0.5); use the well-scaled
+        # form cos(x) + 1/cosh(x) = 0.
+        roots.append(brentq(lambda x: np.cos(x) + 1.0 / np.cosh(x), guess - 0.6, guess + 0.6, xtol=1e-14))
+    return np.array(roots)
+
+
+class ModeShapes:
+    """Bending and torsion shape functions of a half-wing of length ``length_m``.
+
+    Parameters
+    ----------
+    length_m : float
+        Half-wing length l [m].
+    n_bending, n_torsion : int
+        Number of bending and torsion modes per half-wing.
+    """
+
+    def __init__(self, length_m: float, n_bending: int = 2, n_torsion: int = 2):
+        if length_m <= 0:
+            raise ValueError("half-wing length must be positive")
+        if n_bending > 8:
+            raise ValueError("at most 8 bending modes (Eq. 44 loses precision beyond)")
+        self.length_m = float(length_m)
+        self.nb = int(n_bending)
+        self.nt = int(n_torsion)
+        bl = cantilever_roots(self.nb)
+        self.beta = bl / self.length_m  # [1/m]
+        self._sigma = (np.sin(bl) + np.sinh(bl)) / (np.cos(bl) + np.cosh(bl))
+        raw_tip = np.sin(bl) - np.sinh(bl) - self._sigma * (np.cos(bl) - np.cosh(bl))
+        self._sign = np.sign(raw_tip)
+        self.torsion_k = (2 * np.arange(1, self.nt + 1) - 1) * np.pi / (2 * self.length_m)  # [1/m]
+
+    # Bending, Eq. (44) with the positive-tip convention ------------------
+    def bending(self, y_m) -> np.ndarray:
+        """U_j(y), shape (len(y), nb), dimensionless."""
+        by = np.outer(np.asarray(y_m, dtype=float), self.beta)
+        u = np.sin(by) - np.sinh(by) - self._sigma * (np.cos(by) - np.cosh(by))
+        return u * self._sign
+
+    def bending_d1(self, y_m) -> np.ndarray:
+        """dU_j/dy [1/m]."""
+        by = np.outer(np.asarray(y_m, dtype=float), self.beta)
+        d = np.cos(by) - np.cosh(by) - self._sigma * (-np.sin(by) - np.sinh(by))
+        return d * self.beta * self._sign
+
+    def bending_d2(self, y_m) -> np.ndarray:
+        """d2U_j/dy2 [1/m^2]."""
+        by = np.outer(np.asarray(y_m, dtype=float), self.beta)
+        d = -np.sin(by) - np.sinh(by) - self._sigma * (-np.cos(by) - np.cosh(by))
+        return d * self.beta**2 * self._sign
+
+    # Torsion, Eq. (45) ---------------------------------------------------
+    def torsion(self, y_m) -> np.ndarray:
+        """Psi_j(y), shape (len(y), nt), dimensionless."""
+        return np.sin(np.outer(np.asarray(y_m, dtype=float), self.torsion_k))
+
+    def torsion_d1(self, y_m) -> np.ndarray:
+        """dPsi_j/dy [1/m]."""
+        return np.cos(np.outer(np.asarray(y_m, dtype=float), self.torsion_k)) * self.torsion_k
