@@ -1,0 +1,366 @@
+"""SI records <-> MAVLink messages: the only place wire units appear.
+
+Every encoder is a pure function of an SI record (``hale_sitl.sensors.samples``)
+returning a pymavlink message object; nothing here opens a socket or reads a
+clock.  Wire units: lat/lon [degE7], altitude [mm], velocity [cm/s], course
+and heading [cdeg], pressure [hPa], acceleration in HIL_STATE_QUATERNION [mG],
+GPS accuracy [cm], time ``time_usec`` [us] and ``time_boot_ms`` [ms] taken
+from simulation time.  Integers are rounded to nearest and saturated to their
+field's range so a wild value can never make packing fail.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from hale_sitl.sensors.samples import GpsSample, ImuSample, StateTruth
+
+from . import channels
+
+G0_M_S2 = 9.80665
+"""Standard gravity: 1 mG = G0 / 1000 [m/s^2]."""
+PA_PER_HPA = 100.0
+UINT16_UNKNOWN = 65535
+
+HIL_SENSOR_ACCEL = 0b111
+HIL_SENSOR_GYRO = 0b111 << 3
+HIL_SENSOR_MAG = 0b111 << 6
+HIL_SENSOR_BARO = (
+    mavlink.HIL_SENSOR_UPDATED_ABS_PRESSURE
+    | mavlink.HIL_SENSOR_UPDATED_PRESSURE_ALT
+    | mavlink.HIL_SENSOR_UPDATED_TEMPERATURE
+)
+"""Static pressure, pressure altitude and temperature (PX4's BARO group)."""
+HIL_SENSOR_DIFF_PRESSURE = mavlink.HIL_SENSOR_UPDATED_DIFF_PRESSURE
+HIL_SENSOR_ALL = HIL_SENSOR_ACCEL | HIL_SENSOR_GYRO | HIL_SENSOR_MAG | HIL_SENSOR_BARO | HIL_SENSOR_DIFF_PRESSURE
+
+
+# --------------------------------------------------------------------- helpers
+def _sat_int(value: float, lo: int, hi: int) -> int:
+    if not math.isfinite(value):
+        return 0 if lo <= 0 <= hi else lo
+    return int(min(max(round(value), lo), hi))
+
+
+def _i16(value: float) -> int:
+    return _sat_int(value, -32768, 32767)
+
+
+def _u16(value: float) -> int:
+    return _sat_int(value, 0, 65534)
+
+
+def _i32(value: float) -> int:
+    return _sat_int(value, -(2**31), 2**31 - 1)
+
+
+def time_usec(time_s: float) -> int:
+    """Simulation time [s] -> ``time_usec`` [us] (uint64)."""
+    return _sat_int(time_s * 1e6, 0, 2**64 - 1)
+
+
+def time_boot_ms(time_s: float) -> int:
+    """Simulation time [s] -> ``time_boot_ms`` [ms] (uint32, wraps)."""
+    return int(round(max(time_s, 0.0) * 1e3)) % (1 << 32)
+
+
+def deg_e7(angle_deg: float) -> int:
+    """Latitude/longitude [deg] -> [degE7]."""
+    return _i32(angle_deg * 1e7)
+
+
+def cdeg_0_360(angle_rad: float) -> int:
+    """Angle [rad] -> [cdeg] wrapped to 0..35999."""
+    cdeg = int(round(math.degrees(angle_rad) * 100.0)) % 36000
+    return cdeg
+
+
+def course_over_ground_cdeg(vel_ned_m_s, min_speed_m_s: float = 0.01) -> int:
+    """Course over ground atan2(v_e, v_n) [cdeg] 0..35999; 65535 (unknown)
+    below ``min_speed_m_s`` [m/s] of ground speed."""
+    vn, ve = float(vel_ned_m_s[0]), float(vel_ned_m_s[1])
+    if math.hypot(vn, ve) < min_speed_m_s:
+        return UINT16_UNKNOWN
+    return cdeg_0_360(math.atan2(ve, vn))
+
+
+def euler_from_quat(quat_wxyz) -> np.ndarray:
+    """Quaternion (body relative to NED, scalar first) -> roll, pitch, yaw
+    (3-2-1) [rad]."""
+    w, x, y, z = (float(v) for v in quat_wxyz)
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+def _f(values) -> list[float]:
+    return [float(v) for v in values]
+
+
+# ---------------------------------------------------------------- HIL link
+def encode_hil_sensor(imu: ImuSample, fields_updated: int = HIL_SENSOR_ALL, sensor_id: int = 0):
+    """ImuSample -> ``HIL_SENSOR``.
+
+    Parameters
+    ----------
+    imu : ImuSample
+        Specific force [m/s^2], rates [rad/s], field [gauss], pressures [Pa],
+        pressure altitude [m], temperature [degC].
+    fields_updated : int
+        Bitmask of fresh fields (``HIL_SENSOR_ACCEL | ...``); stale fields are
+        still sent with their last value.
+    sensor_id : int
+        Sensor instance (0).
+    """
+    a, g, m = _f(imu.accel_b_m_s2), _f(imu.gyro_b_rad_s), _f(imu.mag_b_gauss)
+    return mavlink.MAVLink_hil_sensor_message(
+        time_usec(imu.time_s),
+        a[0], a[1], a[2],
+        g[0], g[1], g[2],
+        m[0], m[1], m[2],
+        float(imu.abs_pressure_pa) / PA_PER_HPA,
+        float(imu.diff_pressure_pa) / PA_PER_HPA,
+        float(imu.pressure_alt_m),
+        float(imu.temperature_c),
+        int(fields_updated),
+        int(sensor_id),
+    )
+
+
+def decode_hil_sensor(msg) -> ImuSample:
+    """``HIL_SENSOR`` -> ImuSample (SI; all fields, fresh or not)."""
+    return ImuSample(
+        time_s=msg.time_usec * 1e-6,
+        accel_b_m_s2=np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float),
+        gyro_b_rad_s=np.array([msg.xgyro, msg.ygyro, msg.zgyro], dtype=float),
+        mag_b_gauss=np.array([msg.xmag, msg.ymag, msg.zmag], dtype=float),
+        abs_pressure_pa=msg.abs_pressure * PA_PER_HPA,
+        diff_pressure_pa=msg.diff_pressure * PA_PER_HPA,
+        pressure_alt_m=msg.pressure_alt,
+        temperature_c=msg.temperature,
+    )
+
+
+def encode_hil_gps(gps: GpsSample, sensor_id: int = 0):
+    """GpsSample -> ``HIL_GPS`` (degE7, mm MSL, cm/s, cdeg, eph/epv in cm).
+
+    ``yaw`` is 0 (not available), as from a single-antenna receiver.
+    """
+    v = _f(gps.vel_ned_m_s)
+    return mavlink.MAVLink_hil_gps_message(
+        time_usec(gps.time_s),
+        int(gps.fix_type),
+        deg_e7(gps.lat_deg),
+        deg_e7(gps.lon_deg),
+        _i32(gps.alt_m * 1e3),
+        _u16(gps.eph_m * 100.0),
+        _u16(gps.epv_m * 100.0),
+        _u16(math.hypot(v[0], v[1]) * 100.0),
+        _i16(v[0] * 100.0),
+        _i16(v[1] * 100.0),
+        _i16(v[2] * 100.0),
+        course_over_ground_cdeg(v),
+        _sat_int(gps.satellites, 0, 255),
+        int(sensor_id),
+        0,
+    )
+
+
+def decode_hil_gps(msg) -> GpsSample:
+    """``HIL_GPS`` -> GpsSample (SI)."""
+    return GpsSample(
+        time_s=msg.time_usec * 1e-6,
+        lat_deg=msg.lat * 1e-7,
+        lon_deg=msg.lon * 1e-7,
+        alt_m=msg.alt * 1e-3,
+        vel_ned_m_s=np.array([msg.vn, msg.ve, msg.vd], dtype=float) * 1e-2,
+        eph_m=msg.eph * 1e-2,
+        epv_m=msg.epv * 1e-2,
+        fix_type=msg.fix_type,
+        satellites=msg.satellites_visible,
+    )
+
+
+def encode_hil_state_quaternion(truth: StateTruth):
+    """StateTruth -> ``HIL_STATE_QUATERNION`` (ground truth).
+
+    Quaternion w,x,y,z [-]; body rates [rad/s]; lat/lon [degE7]; alt [mm];
+    NED velocity [cm/s]; indicated/true airspeed [cm/s]; specific force [mG].
+    """
+    v, w, a = _f(truth.vel_ned_m_s), _f(truth.omega_b_rad_s), _f(truth.accel_b_m_s2)
+    mg = [_i16(ai / G0_M_S2 * 1e3) for ai in a]
+    return mavlink.MAVLink_hil_state_quaternion_message(
+        time_usec(truth.time_s),
+        _f(truth.quat_wxyz),
+        w[0], w[1], w[2],
+        deg_e7(truth.lat_deg),
+        deg_e7(truth.lon_deg),
+        _i32(truth.alt_m * 1e3),
+        _i16(v[0] * 100.0),
+        _i16(v[1] * 100.0),
+        _i16(v[2] * 100.0),
+        _u16(truth.airspeed_indicated_m_s * 100.0),
+        _u16(truth.airspeed_true_m_s * 100.0),
+        mg[0], mg[1], mg[2],
+    )
+
+
+def decode_hil_state_quaternion(msg) -> StateTruth:
+    """``HIL_STATE_QUATERNION`` -> StateTruth (SI; Euler angles from the
+    quaternion)."""
+    q = np.array(msg.attitude_quaternion, dtype=float)
+    return StateTruth(
+        time_s=msg.time_usec * 1e-6,
+        lat_deg=msg.lat * 1e-7,
+        lon_deg=msg.lon * 1e-7,
+        alt_m=msg.alt * 1e-3,
+        vel_ned_m_s=np.array([msg.vx, msg.vy, msg.vz], dtype=float) * 1e-2,
+        quat_wxyz=q,
+        omega_b_rad_s=np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float),
+        accel_b_m_s2=np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float) * G0_M_S2 * 1e-3,
+        airspeed_true_m_s=msg.true_airspeed * 1e-2,
+        airspeed_indicated_m_s=msg.ind_airspeed * 1e-2,
+        euler_rad=euler_from_quat(q),
+    )
+
+
+# ------------------------------------------------------------- GCS streams
+def encode_attitude(truth: StateTruth):
+    """StateTruth -> ``ATTITUDE`` (roll/pitch/yaw [rad] computed from the
+    quaternion, body rates [rad/s])."""
+    roll, pitch, yaw = euler_from_quat(truth.quat_wxyz)
+    w = _f(truth.omega_b_rad_s)
+    return mavlink.MAVLink_attitude_message(time_boot_ms(truth.time_s), roll, pitch, yaw, w[0], w[1], w[2])
+
+
+def encode_attitude_quaternion(truth: StateTruth):
+    """StateTruth -> ``ATTITUDE_QUATERNION`` (q1..q4 = w,x,y,z)."""
+    q, w = _f(truth.quat_wxyz), _f(truth.omega_b_rad_s)
+    return mavlink.MAVLink_attitude_quaternion_message(
+        time_boot_ms(truth.time_s), q[0], q[1], q[2], q[3], w[0], w[1], w[2], [0.0, 0.0, 0.0, 0.0]
+    )
+
+
+def encode_global_position_int(truth: StateTruth, home_alt_m: float = 0.0):
+    """StateTruth -> ``GLOBAL_POSITION_INT`` (degE7; alt MSL and relative to
+    ``home_alt_m`` [m] in mm; NED velocity cm/s; heading cdeg from yaw)."""
+    v = _f(truth.vel_ned_m_s)
+    yaw = euler_from_quat(truth.quat_wxyz)[2]
+    return mavlink.MAVLink_global_position_int_message(
+        time_boot_ms(truth.time_s),
+        deg_e7(truth.lat_deg),
+        deg_e7(truth.lon_deg),
+        _i32(truth.alt_m * 1e3),
+        _i32((truth.alt_m - home_alt_m) * 1e3),
+        _i16(v[0] * 100.0),
+        _i16(v[1] * 100.0),
+        _i16(v[2] * 100.0),
+        cdeg_0_360(yaw),
+    )
+
+
+def encode_gps_raw_int(truth: StateTruth, eph_m: float = 1.0, epv_m: float = 1.5,
+                       fix_type: int = 3, satellites: int = 12):
+    """StateTruth -> ``GPS_RAW_INT`` (an ideal receiver at the true position).
+
+    ``eph``/``epv`` are dilutions of precision x100 (sent as 100, i.e. 1.0);
+    the accuracies ``eph_m``, ``epv_m`` [m] go to ``h_acc``/``v_acc`` [mm].
+    """
+    v = _f(truth.vel_ned_m_s)
+    return mavlink.MAVLink_gps_raw_int_message(
+        time_usec(truth.time_s),
+        int(fix_type),
+        deg_e7(truth.lat_deg),
+        deg_e7(truth.lon_deg),
+        _i32(truth.alt_m * 1e3),
+        100,
+        100,
+        _u16(math.hypot(v[0], v[1]) * 100.0),
+        course_over_ground_cdeg(v),
+        _sat_int(satellites, 0, 255),
+        _i32(truth.alt_m * 1e3),
+        _sat_int(eph_m * 1e3, 0, 2**32 - 1),
+        _sat_int(epv_m * 1e3, 0, 2**32 - 1),
+        0,
+        0,
+        0,
+    )
+
+
+def throttle_percent(controls) -> int:
+    """Mean of the thrust channels of the channel map [%] 0..100."""
+    c = channels.clip_controls(controls)
+    return _sat_int(100.0 * float(np.mean(c[list(channels.THRUST_CHANNELS)])), 0, 100)
+
+
+def encode_vfr_hud(truth: StateTruth, controls):
+    """StateTruth (+ actuator controls for throttle) -> ``VFR_HUD``.
+
+    airspeed = indicated [m/s], groundspeed [m/s], heading [deg] 0..359,
+    throttle [%], alt MSL [m], climb = -v_down [m/s].
+    """
+    v = _f(truth.vel_ned_m_s)
+    heading = int(round(math.degrees(euler_from_quat(truth.quat_wxyz)[2]))) % 360
+    return mavlink.MAVLink_vfr_hud_message(
+        float(truth.airspeed_indicated_m_s),
+        math.hypot(v[0], v[1]),
+        heading,
+        throttle_percent(controls),
+        float(truth.alt_m),
+        -v[2],
+    )
+
+
+SYS_STATUS_SENSORS = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mavlink.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+)
+
+
+def encode_sys_status(voltage_v: float, current_a: float | None, remaining_pct: float | None,
+                      drop_rate: float = 0.0, errors_comm: int = 0):
+    """Battery and link health -> ``SYS_STATUS``.
+
+    Parameters
+    ----------
+    voltage_v : float
+        Battery voltage [V] (sent in mV).
+    current_a : float or None
+        Battery current [A] (sent in cA; None -> -1, unknown).
+    remaining_pct : float or None
+        Remaining energy [%] (None -> -1, unknown).
+    drop_rate : float
+        Fraction of received packets dropped [-] (sent in c%).
+    errors_comm : int
+        Number of dropped packets.
+    """
+    current = -1 if current_a is None else _i16(current_a * 100.0)
+    remaining = -1 if remaining_pct is None else _sat_int(remaining_pct, 0, 100)
+    return mavlink.MAVLink_sys_status_message(
+        SYS_STATUS_SENSORS, SYS_STATUS_SENSORS, SYS_STATUS_SENSORS,
+        0,
+        _sat_int(voltage_v * 1e3, 0, 65534),
+        current,
+        remaining,
+        _sat_int(drop_rate * 1e4, 0, 10000),
+        _sat_int(errors_comm, 0, 65535),
+        0, 0, 0, 0,
+    )
+
+
+def encode_servo_output_raw(truth: StateTruth, controls, port: int = 0):
+    """Actuator controls -> ``SERVO_OUTPUT_RAW`` stamped with the truth's
+    simulation time (PWM per :mod:`hale_sitl.mavlink.channels`)."""
+    return channels.encode_servo_output_raw(truth.time_s, controls, port)

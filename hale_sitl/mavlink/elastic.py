@@ -1,0 +1,155 @@
+"""The wing's elastic state in ``DEBUG_FLOAT_ARRAY`` messages named "ELASTIC".
+
+Float layout (documented field by field in ``docs/mavlink.md``)::
+
+    ELASTIC_HEADER (10 floats), then the modal arrays of ELASTIC_ARRAYS in
+    order, each n_bending (q, s) or n_torsion (xi, eta) floats long.
+
+so a sample with ``nb`` bending and ``nt`` torsion modes per half-wing takes
+``10 + 4 * (nb + nt)`` floats.  One message carries 58 floats; a longer layout
+is split over several messages with the same ``time_usec`` and
+``array_id = 0, 1, 2, ...`` (chunk ``k`` holds floats ``58 k .. 58 k + 57``);
+unused trailing floats are 0.  Values are float32 on the wire.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from hale_sitl.sensors.samples import ElasticSample
+
+from .codec import time_usec
+
+ELASTIC_NAME = "ELASTIC"
+FLOATS_PER_MESSAGE = 58
+
+ELASTIC_HEADER: tuple[str, ...] = (
+    "n_bending",
+    "n_torsion",
+    "tip_deflection_r_m",
+    "tip_deflection_l_m",
+    "tip_twist_r_rad",
+    "tip_twist_l_rad",
+    "tip_accel_z_r_m_s2",
+    "tip_accel_z_l_m_s2",
+    "root_bending_moment_r_nm",
+    "root_bending_moment_l_nm",
+)
+"""Names of the first floats; the first two are the mode counts per half-wing."""
+
+ELASTIC_ARRAYS: tuple[tuple[str, str], ...] = (
+    ("q_r", "n_bending"),
+    ("q_l", "n_bending"),
+    ("xi_r", "n_torsion"),
+    ("xi_l", "n_torsion"),
+    ("s_r", "n_bending"),
+    ("s_l", "n_bending"),
+    ("eta_r", "n_torsion"),
+    ("eta_l", "n_torsion"),
+)
+"""Modal arrays after the header, in order, with the count that sizes each."""
+
+
+def elastic_layout(n_bending: int, n_torsion: int) -> tuple[str, ...]:
+    """Name of every float, e.g. ``("n_bending", ..., "q_r[0]", ...)``."""
+    counts = {"n_bending": n_bending, "n_torsion": n_torsion}
+    names = list(ELASTIC_HEADER)
+    for name, count in ELASTIC_ARRAYS:
+        names.extend(f"{name}[{i}]" for i in range(counts[count]))
+    return tuple(names)
+
+
+def _mode_counts(sample: ElasticSample) -> tuple[int, int]:
+    nb, nt = np.size(sample.q_r), np.size(sample.xi_r)
+    for name, count in ELASTIC_ARRAYS:
+        expected = nb if count == "n_bending" else nt
+        if np.size(getattr(sample, name)) != expected:
+            raise ValueError(f"ElasticSample.{name} has {np.size(getattr(sample, name))} values, expected {expected} ({count})")
+    return nb, nt
+
+
+def pack_elastic(sample: ElasticSample) -> np.ndarray:
+    """ElasticSample -> flat float vector in the documented layout (SI)."""
+    nb, nt = _mode_counts(sample)
+    head = [float(nb), float(nt)] + [float(getattr(sample, n)) for n in ELASTIC_HEADER[2:]]
+    arrays = [np.asarray(getattr(sample, name), dtype=float).ravel() for name, _ in ELASTIC_ARRAYS]
+    return np.concatenate([np.array(head)] + arrays)
+
+
+def unpack_elastic(values, time_s: float) -> ElasticSample:
+    """Flat float vector (documented layout) -> ElasticSample.
+
+    Raises
+    ------
+    ValueError
+        If the vector is shorter than its header says.
+    """
+    values = np.asarray(values, dtype=float)
+    if values.size < len(ELASTIC_HEADER):
+        raise ValueError(f"elastic vector has {values.size} floats, header needs {len(ELASTIC_HEADER)}")
+    counts = {"n_bending": int(round(values[0])), "n_torsion": int(round(values[1]))}
+    need = len(ELASTIC_HEADER) + 4 * (counts["n_bending"] + counts["n_torsion"])
+    if min(counts.values()) < 0 or values.size < need:
+        raise ValueError(f"elastic vector has {values.size} floats, layout needs {need}")
+    fields = {n: float(values[i]) for i, n in enumerate(ELASTIC_HEADER[2:], start=2)}
+    at = len(ELASTIC_HEADER)
+    for name, count in ELASTIC_ARRAYS:
+        n = counts[count]
+        fields[name] = values[at : at + n].copy()
+        at += n
+    return ElasticSample(time_s=time_s, **fields)
+
+
+def encode_elastic(sample: ElasticSample) -> list:
+    """ElasticSample -> list of ``DEBUG_FLOAT_ARRAY`` messages (one unless the
+    layout exceeds 58 floats)."""
+    flat = pack_elastic(sample)
+    n_msgs = max(1, math.ceil(flat.size / FLOATS_PER_MESSAGE))
+    padded = np.zeros(n_msgs * FLOATS_PER_MESSAGE)
+    padded[: flat.size] = flat
+    t_us = time_usec(sample.time_s)
+    return [
+        mavlink.MAVLink_debug_float_array_message(
+            t_us, ELASTIC_NAME.encode("ascii"), k, [float(v) for v in padded[k * FLOATS_PER_MESSAGE : (k + 1) * FLOATS_PER_MESSAGE]]
+        )
+        for k in range(n_msgs)
+    ]
+
+
+class ElasticDecoder:
+    """Reassemble "ELASTIC" ``DEBUG_FLOAT_ARRAY`` chunks into ElasticSample.
+
+    Chunks of one sample share ``time_usec``; a chunk with a new time starts
+    a new sample and discards an incomplete one (counted in ``incomplete``).
+    """
+
+    def __init__(self) -> None:
+        self._time_usec: int | None = None
+        self._chunks: dict[int, list[float]] = {}
+        self.incomplete = 0
+
+    def feed(self, msg) -> ElasticSample | None:
+        """Feed one message; returns a sample when all its chunks are in."""
+        if msg.get_type() != "DEBUG_FLOAT_ARRAY":
+            return None
+        name = msg.name.decode("ascii", "replace") if isinstance(msg.name, bytes) else msg.name
+        if name.rstrip("\x00") != ELASTIC_NAME:
+            return None
+        if msg.time_usec != self._time_usec:
+            if self._chunks:
+                self.incomplete += 1
+            self._time_usec, self._chunks = msg.time_usec, {}
+        self._chunks[msg.array_id] = list(msg.data)
+        if 0 not in self._chunks:
+            return None
+        head = self._chunks[0]
+        need = len(ELASTIC_HEADER) + 4 * (int(round(head[0])) + int(round(head[1])))
+        n_msgs = max(1, math.ceil(need / FLOATS_PER_MESSAGE))
+        if any(k not in self._chunks for k in range(n_msgs)):
+            return None
+        flat = np.concatenate([self._chunks[k] for k in range(n_msgs)])
+        self._chunks = {}
+        return unpack_elastic(flat, msg.time_usec * 1e-6)

@@ -1,0 +1,137 @@
+"""Split raw bytes into MAVLink frames, dropping and counting bad ones.
+
+pymavlink's stream parser carries state from one datagram to the next, so a
+truncated datagram can swallow the start of the following one.  Here each
+UDP datagram is framed on its own (``stream=False``) and TCP keeps its
+partial frame (``stream=True``).  Every frame is checked before decoding:
+unknown message id, CRC (with the message's CRC_EXTRA) and then pymavlink's
+own decode; nothing raises out of :meth:`FrameParser.feed`.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+MAGIC_V1 = 0xFE
+MAGIC_V2 = 0xFD
+HEADER_V1 = 6
+HEADER_V2 = 10
+SIGNATURE_LEN = 13
+MAX_STREAM_BUFFER = 4096
+
+
+@dataclass
+class LinkCounters:
+    """Packet counters of one link (monotonic)."""
+
+    received: int = 0
+    """Valid messages decoded."""
+    sent: int = 0
+    """Messages sent (counted once per message, not per peer)."""
+    dropped_bad_crc: int = 0
+    dropped_malformed: int = 0
+    """Garbage bytes (counted per run), truncated frames, undecodable ones."""
+    dropped_unknown: int = 0
+    """Well-formed frames whose message id is not in the common dialect."""
+    send_errors: int = 0
+
+    @property
+    def dropped(self) -> int:
+        return self.dropped_bad_crc + self.dropped_malformed + self.dropped_unknown
+
+
+class FrameParser:
+    """Frame and decode MAVLink 1/2 packets.
+
+    Parameters
+    ----------
+    counters : LinkCounters
+        Updated in place.
+    """
+
+    def __init__(self, counters: LinkCounters) -> None:
+        self.counters = counters
+        self._mav = mavlink.MAVLink(None)
+        self._pending = b""
+
+    def feed(self, data: bytes, stream: bool = False) -> list[tuple[object, bytes]]:
+        """Parse bytes; return ``(message, raw_frame)`` for every valid frame.
+
+        Parameters
+        ----------
+        data : bytes
+            One datagram (``stream=False``) or the next chunk of a stream.
+        stream : bool
+            Keep an incomplete trailing frame for the next call.
+        """
+        buf = self._pending + bytes(data) if stream else bytes(data)
+        self._pending = b""
+        out = []
+        i, n = 0, len(buf)
+        while i < n:
+            if buf[i] not in (MAGIC_V1, MAGIC_V2):
+                j = i + 1
+                while j < n and buf[j] not in (MAGIC_V1, MAGIC_V2):
+                    j += 1
+                self.counters.dropped_malformed += 1
+                i = j
+                continue
+            total = self._frame_length(buf, i)
+            if total is None or i + total > n:
+                if stream and n - i < MAX_STREAM_BUFFER:
+                    self._pending = buf[i:]
+                else:
+                    self.counters.dropped_malformed += 1
+                break
+            frame = buf[i : i + total]
+            i += total
+            msg = self._check_and_decode(frame)
+            if msg is not None:
+                self.counters.received += 1
+                out.append((msg, frame))
+        return out
+
+    @staticmethod
+    def _frame_length(buf: bytes, i: int) -> int | None:
+        if len(buf) - i < 3:
+            return None
+        length = buf[i + 1]
+        if buf[i] == MAGIC_V1:
+            return HEADER_V1 + length + 2
+        signed = buf[i + 2] & mavlink.MAVLINK_IFLAG_SIGNED
+        return HEADER_V2 + length + 2 + (SIGNATURE_LEN if signed else 0)
+
+    def _check_and_decode(self, frame: bytes):
+        v2 = frame[0] == MAGIC_V2
+        header = HEADER_V2 if v2 else HEADER_V1
+        if v2:
+            incompat = frame[2]
+            if incompat & ~mavlink.MAVLINK_IFLAG_SIGNED:
+                self.counters.dropped_malformed += 1
+                return None
+            msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+            sig_len = SIGNATURE_LEN if incompat & mavlink.MAVLINK_IFLAG_SIGNED else 0
+        else:
+            msg_id = frame[5]
+            sig_len = 0
+        if len(frame) < header + 2 + sig_len:
+            self.counters.dropped_malformed += 1
+            return None
+        msg_type = mavlink.mavlink_map.get(msg_id)
+        if msg_type is None:
+            self.counters.dropped_unknown += 1
+            return None
+        crc_at = len(frame) - sig_len - 2
+        (crc_wire,) = struct.unpack_from("<H", frame, crc_at)
+        crc = mavlink.x25crc(bytearray(frame[1:crc_at]) + bytearray([msg_type.crc_extra]))
+        if crc.crc != crc_wire:
+            self.counters.dropped_bad_crc += 1
+            return None
+        try:
+            return self._mav.decode(bytearray(frame))
+        except (mavlink.MAVError, struct.error, ValueError, TypeError):
+            self.counters.dropped_malformed += 1
+            return None

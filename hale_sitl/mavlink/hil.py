@@ -1,0 +1,237 @@
+"""The plant side of the HIL link (PX4's simulator-interface message set).
+
+Plant -> autopilot: HEARTBEAT (1 Hz), HIL_SENSOR (every
+:meth:`HilLink.send_sensors` call; the plant calls at 250 Hz), HIL_GPS (every
+:meth:`HilLink.send_gps` call; the plant schedules 10 Hz),
+HIL_STATE_QUATERNION (at the interval the autopilot asks with
+MAV_CMD_SET_MESSAGE_INTERVAL; off by default as in PX4) and the elastic state
+(``DEBUG_FLOAT_ARRAY`` "ELASTIC").  Autopilot -> plant: HIL_ACTUATOR_CONTROLS
+(``flags`` bit 0 = lockstep) or SERVO_OUTPUT_RAW.
+
+Lockstep pairing: an autopilot in lockstep stamps its HIL_ACTUATOR_CONTROLS
+with the ``time_usec`` of the HIL_SENSOR it answers (PX4's clock *is* the
+sensor time), so the answer to the sensor sent at ``t`` is the first lockstep
+command with ``time_usec >= t``.  A command without the lockstep flag answers
+if it arrived after the last HIL_SENSOR was sent.  Older commands are stale
+(counted, still recorded as the newest command).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from hale_sitl.sensors.samples import ActuatorCommand, ElasticSample, GpsSample, ImuSample, StateTruth
+
+from . import channels, codec, elastic
+from .streams import StreamScheduler
+from .tlog import TlogWriter
+from .transport import DEFAULT_URL, Transport, open_link
+
+M = mavlink
+MAX_PENDING = 64
+
+
+@dataclass
+class HilCounters:
+    """HIL-level counters (packet-level ones are in ``link.counters``)."""
+
+    sensors_sent: int = 0
+    actuators_received: int = 0
+    stale_actuators: int = 0
+    lockstep_timeouts: int = 0
+    commands_rejected: int = 0
+
+
+class HilLink:
+    """Plant end of the HIL link.
+
+    Parameters
+    ----------
+    url : str
+        Connection string (``udpin:``/``udpout:``/``tcpin:``), default
+        ``udpin:127.0.0.1:4560``.  Ignored when ``transport`` is given.
+    transport : Transport, optional
+        An already opened link.
+    system_id, component_id : int
+        Our identity in packets.
+    tlog : TlogWriter, optional
+        Records both directions.
+    mag_rate_hz, baro_rate_hz : float, optional
+        If given, the magnetometer / barometer+airspeed fields of HIL_SENSOR
+        are flagged fresh in ``fields_updated`` only at this rate [Hz]; by
+        default every HIL_SENSOR carries fresh values of all fields.
+    """
+
+    def __init__(self, url: str = DEFAULT_URL, *, transport: Transport | None = None,
+                 system_id: int = 1, component_id: int = 1, tlog: TlogWriter | None = None,
+                 mag_rate_hz: float | None = None, baro_rate_hz: float | None = None) -> None:
+        self.transport = transport or open_link(url, system_id=system_id, component_id=component_id, tlog=tlog)
+        self.stats = HilCounters()
+        self.streams = StreamScheduler({
+            M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+            M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: None,
+        })
+        self._fields = StreamScheduler({1: mag_rate_hz, 2: baro_rate_hz})
+        self._mag_every_call = mag_rate_hz is None
+        self._baro_every_call = baro_rate_hz is None
+        self.latest: ActuatorCommand | None = None
+        """Newest actuator command received."""
+        self.autopilot_heartbeat: object | None = None
+        """Last HEARTBEAT received from the autopilot."""
+        self.last_sensor_time_usec: int | None = None
+        self._sensor_seq = 0
+        self._pending: deque = deque(maxlen=MAX_PENDING)  # (time_usec, lockstep, seq, cmd)
+        self.elastic_decoder = elastic.ElasticDecoder()
+
+    @property
+    def counters(self):
+        """Packet counters of the link (received, sent, dropped_*)."""
+        return self.transport.counters
+
+    # ---------------------------------------------------------- sending
+    def _send(self, msg, time_s: float) -> None:
+        self.transport.send(msg, time_s=time_s)
+
+    def _tick(self, time_s: float) -> None:
+        for msg_id in self.streams.due(time_s):
+            if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+                self._send(M.MAVLink_heartbeat_message(
+                    M.MAV_TYPE_GENERIC, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3), time_s)
+
+    def send_heartbeat_if_due(self, time_s: float) -> None:
+        """Send the 1 Hz HEARTBEAT if due at simulation time ``time_s`` [s]."""
+        self._tick(time_s)
+
+    def send_sensors(self, time_s: float, imu: ImuSample, fields_updated: int | None = None) -> int:
+        """Send one HIL_SENSOR stamped ``time_s`` [s] (and a due HEARTBEAT).
+
+        Parameters
+        ----------
+        time_s : float
+            Simulation time [s]; ``time_usec`` of the message.
+        imu : ImuSample
+            The reading (its own ``time_s`` is not used for the stamp).
+        fields_updated : int, optional
+            Explicit bitmask; default: accel+gyro always, mag and baro/diff
+            pressure as scheduled by ``mag_rate_hz``/``baro_rate_hz``.
+
+        Returns
+        -------
+        int
+            The ``time_usec`` sent, to pass to :meth:`wait_for_actuators`.
+        """
+        self._tick(time_s)
+        if fields_updated is None:
+            due = self._fields.due(time_s)
+            fields_updated = codec.HIL_SENSOR_ACCEL | codec.HIL_SENSOR_GYRO
+            if self._mag_every_call or 1 in due:
+                fields_updated |= codec.HIL_SENSOR_MAG
+            if self._baro_every_call or 2 in due:
+                fields_updated |= codec.HIL_SENSOR_BARO | codec.HIL_SENSOR_DIFF_PRESSURE
+        msg = codec.encode_hil_sensor(imu, fields_updated)
+        msg.time_usec = codec.time_usec(time_s)
+        self._send(msg, time_s)
+        self.last_sensor_time_usec = msg.time_usec
+        self._sensor_seq += 1
+        self.stats.sensors_sent += 1
+        return msg.time_usec
+
+    def send_gps(self, time_s: float, gps: GpsSample) -> None:
+        """Send one HIL_GPS (stamped with ``gps.time_s``)."""
+        self._tick(time_s)
+        self._send(codec.encode_hil_gps(gps), time_s)
+
+    def send_state(self, time_s: float, truth: StateTruth) -> bool:
+        """Send HIL_STATE_QUATERNION if due at the interval the autopilot
+        requested (off until it asks); True if sent."""
+        self._tick(time_s)
+        if M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION not in self.streams.due(time_s):
+            return False
+        self._send(codec.encode_hil_state_quaternion(truth), time_s)
+        return True
+
+    def send_elastic(self, time_s: float, sample: ElasticSample) -> None:
+        """Send the elastic state (one or more DEBUG_FLOAT_ARRAY "ELASTIC")."""
+        self._tick(time_s)
+        for msg in elastic.encode_elastic(sample):
+            self._send(msg, time_s)
+
+    # -------------------------------------------------------- receiving
+    def _handle(self, msg) -> None:
+        kind = msg.get_type()
+        if kind in ("HIL_ACTUATOR_CONTROLS", "SERVO_OUTPUT_RAW"):
+            cmd = channels.decode_actuators(msg)
+            self.stats.actuators_received += 1
+            self.latest = cmd
+            self._pending.append((msg.time_usec, cmd.lockstep, self._sensor_seq, cmd))
+        elif kind == "HEARTBEAT":
+            self.autopilot_heartbeat = msg
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            self._command(msg)
+
+    def _command(self, msg) -> None:
+        if getattr(msg, "target_system", 0) not in (0, self.transport.system_id):
+            return
+        if msg.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            ok = int(msg.param1) == M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and \
+                self.streams.set_interval(int(msg.param1), msg.param2)
+            result = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_DENIED
+        else:
+            result = M.MAV_RESULT_UNSUPPORTED
+        if result != M.MAV_RESULT_ACCEPTED:
+            self.stats.commands_rejected += 1
+        self._send(M.MAVLink_command_ack_message(msg.command, result, 0, 0, msg.get_srcSystem(),
+                                                 msg.get_srcComponent()), self.transport.time_s)
+
+    def poll(self, timeout_s: float = 0.0) -> ActuatorCommand | None:
+        """Process what arrives within ``timeout_s`` [s]; return the newest
+        actuator command ever received (None before the first)."""
+        for msg in self.transport.recv(timeout_s):
+            self._handle(msg)
+        return self.latest
+
+    def _take_answer(self, after_time_usec: int) -> ActuatorCommand | None:
+        while self._pending:
+            t_us, lockstep, seq, cmd = self._pending.popleft()
+            if (lockstep and t_us >= after_time_usec) or (not lockstep and seq == self._sensor_seq):
+                return cmd
+            self.stats.stale_actuators += 1
+        return None
+
+    def wait_for_actuators(self, after_time_usec: int | None = None, timeout_s: float = 1.0) -> ActuatorCommand | None:
+        """Lockstep: wait for the command answering the last HIL_SENSOR.
+
+        Parameters
+        ----------
+        after_time_usec : int, optional
+            ``time_usec`` of the HIL_SENSOR to be answered (default: the
+            last one sent).
+        timeout_s : float
+            Longest wait [s] (wall clock).
+
+        Returns
+        -------
+        ActuatorCommand or None
+            None on timeout (counted in ``stats.lockstep_timeouts``).
+        """
+        if after_time_usec is None:
+            after_time_usec = self.last_sensor_time_usec or 0
+        deadline = time.monotonic() + max(timeout_s, 0.0)
+        for _ in range(100000):
+            answer = self._take_answer(after_time_usec)
+            if answer is not None:
+                return answer
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            for msg in self.transport.recv(remaining):
+                self._handle(msg)
+        self.stats.lockstep_timeouts += 1
+        return None
+
+    def close(self) -> None:
+        self.transport.close()

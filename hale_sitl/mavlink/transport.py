@@ -1,0 +1,350 @@
+"""MAVLink links opened from a pymavlink-style connection string.
+
+========================  ===================================================
+``udpin:HOST:PORT``       we bind and listen; we answer EVERY peer that has
+                          sent to us (several ground stations at once)
+``udpout:HOST:PORT``      we send first to HOST:PORT and receive its replies
+``tcpin:HOST:PORT``       we are the TCP server (PX4's simulator default,
+                          port 4560); several clients may connect
+========================  ===================================================
+
+Default ``udpin:127.0.0.1:4560``.  Port 0 asks the OS for a free port (see
+``local_address``).  Receiving never raises for bad input: bad packets are
+dropped and counted in :class:`LinkCounters`.  Socket waits are bounded by
+``timeout_s`` (wall clock, the only use of it: message content and tlog
+stamps come from the simulation time given by the caller).
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import time
+from collections import OrderedDict
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from .framing import FrameParser, LinkCounters
+from .tlog import TlogWriter
+
+DEFAULT_URL = "udpin:127.0.0.1:4560"
+MAX_DATAGRAM = 65535
+MAX_UDP_PEERS = 16
+MAX_READS_PER_RECV = 1024
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    """Split ``"kind:host:port"`` -> ``(kind, host, port)``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind or a malformed address.
+    """
+    parts = url.split(":")
+    if len(parts) != 3 or parts[0] not in ("udpin", "udpout", "tcpin"):
+        raise ValueError(f"connection string {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT or tcpin:HOST:PORT")
+    try:
+        port = int(parts[2])
+    except ValueError:
+        raise ValueError(f"connection string {url!r}: port {parts[2]!r} is not an integer") from None
+    if not 0 <= port <= 65535:
+        raise ValueError(f"connection string {url!r}: port {port} out of range")
+    return parts[0], parts[1] or "127.0.0.1", port
+
+
+class Transport:
+    """Base class: packing, counters, tlog; subclasses move bytes.
+
+    Parameters
+    ----------
+    system_id, component_id : int
+        Our MAVLink identity in outgoing packets.
+    tlog : TlogWriter, optional
+        Records every valid received packet and every sent packet.
+    """
+
+    def __init__(self, system_id: int = 1, component_id: int = 1, tlog: TlogWriter | None = None) -> None:
+        self.counters = LinkCounters()
+        self.tlog = tlog
+        self.time_s = 0.0
+        """Latest simulation time [s] given to send/recv (stamps the tlog)."""
+        self._mav = mavlink.MAVLink(self, srcSystem=system_id, srcComponent=component_id)
+
+    @property
+    def system_id(self) -> int:
+        return self._mav.srcSystem
+
+    @property
+    def component_id(self) -> int:
+        return self._mav.srcComponent
+
+    # -- sending
+    def send(self, msg, time_s: float | None = None) -> None:
+        """Pack ``msg`` with our ids and send it to every peer."""
+        if time_s is not None:
+            self.time_s = time_s
+        self._mav.send(msg)
+
+    def write(self, packet: bytes) -> None:
+        """Send one packed frame (called by the pymavlink packer)."""
+        self.counters.sent += 1
+        if self.tlog is not None:
+            self.tlog.write(self.time_s, packet)
+        self._send_bytes(bytes(packet))
+
+    # -- receiving
+    def recv(self, timeout_s: float = 0.0, time_s: float | None = None, max_messages: int = 4096) -> list:
+        """Return all messages that arrive within ``timeout_s`` [s].
+
+        Waits at most ``timeout_s`` for the first data, then drains what is
+        already queued (bounded by ``max_messages``).  Never raises for bad
+        input.
+        """
+        if time_s is not None:
+            self.time_s = time_s
+        out: list = []
+        deadline = time.monotonic() + max(timeout_s, 0.0)
+        for _ in range(MAX_READS_PER_RECV):
+            wait = max(deadline - time.monotonic(), 0.0) if not out else 0.0
+            chunks = self._read(wait)
+            if not chunks:
+                if out or time.monotonic() >= deadline:
+                    break
+                continue
+            for parser, data, stream in chunks:
+                for msg, frame in parser.feed(data, stream=stream):
+                    if self.tlog is not None:
+                        self.tlog.write(self.time_s, frame)
+                    out.append(msg)
+            if len(out) >= max_messages:
+                break
+        return out
+
+    def _read(self, wait_s: float) -> list[tuple[FrameParser, bytes, bool]]:
+        raise NotImplementedError
+
+    def _send_bytes(self, data: bytes) -> None:
+        raise NotImplementedError
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        raise NotImplementedError
+
+    @property
+    def peers(self) -> list:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        if self.tlog is not None:
+            self.tlog.flush()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class UdpServerTransport(Transport):
+    """``udpin``: bind HOST:PORT, answer every peer that has sent to us
+    (at most 16; the least recently heard is forgotten first)."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 4560, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind((host, port))
+        self._sock.setblocking(False)
+        self._peers: OrderedDict = OrderedDict()
+        self._parser = FrameParser(self.counters)
+
+    def _read(self, wait_s):
+        ready, _, _ = select.select([self._sock], [], [], wait_s)
+        if not ready:
+            return []
+        chunks = []
+        for _ in range(MAX_READS_PER_RECV):
+            try:
+                data, addr = self._sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionError:  # ICMP error from an earlier send
+                continue
+            self._peers.pop(addr, None)
+            self._peers[addr] = True
+            while len(self._peers) > MAX_UDP_PEERS:
+                self._peers.popitem(last=False)
+            chunks.append((self._parser, data, False))
+        return chunks
+
+    def _send_bytes(self, data):
+        for addr in list(self._peers):
+            try:
+                self._sock.sendto(data, addr)
+            except OSError:
+                self.counters.send_errors += 1
+
+    @property
+    def local_address(self):
+        return self._sock.getsockname()
+
+    @property
+    def peers(self):
+        return list(self._peers)
+
+    def close(self):
+        super().close()
+        self._sock.close()
+
+
+class UdpClientTransport(Transport):
+    """``udpout``: send to HOST:PORT; receive only from it."""
+
+    def __init__(self, host: str, port: int, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self._remote = (host, port)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind((host if host in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
+        self._sock.setblocking(False)
+        self._parser = FrameParser(self.counters)
+
+    def _read(self, wait_s):
+        ready, _, _ = select.select([self._sock], [], [], wait_s)
+        if not ready:
+            return []
+        chunks = []
+        for _ in range(MAX_READS_PER_RECV):
+            try:
+                data, addr = self._sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionError:  # port unreachable from an earlier send
+                continue
+            if addr[1] == self._remote[1]:
+                chunks.append((self._parser, data, False))
+        return chunks
+
+    def _send_bytes(self, data):
+        try:
+            self._sock.sendto(data, self._remote)
+        except OSError:
+            self.counters.send_errors += 1
+
+    @property
+    def local_address(self):
+        return self._sock.getsockname()
+
+    @property
+    def peers(self):
+        return [self._remote]
+
+    def close(self):
+        super().close()
+        self._sock.close()
+
+
+class TcpServerTransport(Transport):
+    """``tcpin``: listen on HOST:PORT; accept clients; send to all of them."""
+
+    SEND_TIMEOUT_S = 1.0
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 4560, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self._listen = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._listen.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._listen.bind((host, port))
+        self._listen.listen(4)
+        self._listen.setblocking(False)
+        self._clients: dict = {}  # socket -> FrameParser
+
+    def _accept(self):
+        for _ in range(8):
+            try:
+                conn, _addr = self._listen.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            conn.settimeout(self.SEND_TIMEOUT_S)
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._clients[conn] = FrameParser(self.counters)
+
+    def _drop(self, conn):
+        self._clients.pop(conn, None)
+        conn.close()
+
+    def wait_for_client(self, timeout_s: float) -> bool:
+        """Block up to ``timeout_s`` [s] for a first client; True if one is
+        connected."""
+        if not self._clients:
+            select.select([self._listen], [], [], max(timeout_s, 0.0))
+            self._accept()
+        return bool(self._clients)
+
+    def _read(self, wait_s):
+        ready, _, _ = select.select([self._listen, *self._clients], [], [], wait_s)
+        chunks = []
+        for sock in ready:
+            if sock is self._listen:
+                self._accept()
+                continue
+            try:
+                data = sock.recv(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError, socket.timeout):
+                continue
+            except OSError:
+                self._drop(sock)
+                continue
+            if not data:
+                self._drop(sock)
+                continue
+            chunks.append((self._clients[sock], data, True))
+        return chunks
+
+    def _send_bytes(self, data):
+        for conn in list(self._clients):
+            try:
+                conn.sendall(data)
+            except OSError:
+                self.counters.send_errors += 1
+                self._drop(conn)
+
+    @property
+    def local_address(self):
+        return self._listen.getsockname()
+
+    @property
+    def peers(self):
+        out = []
+        for conn in self._clients:
+            try:
+                out.append(conn.getpeername())
+            except OSError:
+                pass
+        return out
+
+    def close(self):
+        super().close()
+        for conn in list(self._clients):
+            self._drop(conn)
+        self._listen.close()
+
+
+def open_link(url: str = DEFAULT_URL, *, system_id: int = 1, component_id: int = 1,
+              tlog: TlogWriter | None = None) -> Transport:
+    """Open a link from a connection string (see module docstring).
+
+    Parameters
+    ----------
+    url : str
+        ``udpin:HOST:PORT``, ``udpout:HOST:PORT`` or ``tcpin:HOST:PORT``.
+    system_id, component_id : int
+        Our MAVLink identity.
+    tlog : TlogWriter, optional
+        Records both directions.
+    """
+    kind, host, port = parse_url(url)
+    kwargs = dict(system_id=system_id, component_id=component_id, tlog=tlog)
+    if kind == "udpin":
+        return UdpServerTransport(host, port, **kwargs)
+    if kind == "udpout":
+        return UdpClientTransport(host, port, **kwargs)
+    return TcpServerTransport(host, port, **kwargs)
