@@ -1,0 +1,146 @@
+"""Trim in steady level flight, Eq. (48), for the complete and quasi-rigid models.
+
+Steady level flight at forward speed V_X: theta = [0, theta0, 0],
+v0 = V_X [cos theta0, 0, sin theta0], omega0 = 0, s0 = eta0 = 0.  The first six
+of Eqs. (24) then hold identically; the momentum equations are solved for
+the unknowns.  Complete model: theta0, T0 (per engine), dhat_e0, q0 and xi0.
+Quasi-rigid model: theta0, T0, dhat_e0 with q = xi = 0.  By symmetry
+dhat_a0 = dhat_r0 = 0 and the side-force, roll and yaw equations hold; they
+stay in the residual that is reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..model import dynamics
+from ..model.layout import AILERON, ELEVATOR, N_INPUTS, QR_OMEGA, QR_THETA, QR_V, RUDDER, THRUST
+from ..model.model import FlexibleAircraft
+
+
+class TrimError(RuntimeError):
+    """No steady level flight exists at the requested condition."""
+
+
+@dataclass(frozen=True)
+class Trim:
+    model: str  # "complete" or "quasi_rigid"
+    speed_m_s: float
+    env: np.ndarray
+    pitch_rad: float
+    thrust_per_engine_N: float
+    elevator_hat: float
+    x0: np.ndarray
+    """Complete: state of Eq. (29); quasi-rigid: y of Eq. (31)."""
+    u0: np.ndarray
+    residual: float
+    """Largest |momentum rate| of the trim equations [N or N m]."""
+    warnings: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def rigid_state(self) -> np.ndarray:
+        """[R, theta, v, omega] of the body axes (12,)."""
+        th = self.pitch_rad
+        v = self.speed_m_s * np.array([np.cos(th), 0.0, np.sin(th)])
+        return np.concatenate([np.zeros(3), [0.0, th, 0.0], v, np.zeros(3)])
+
+
+def _inputs(thrust: float, elevator: float) -> np.ndarray:
+    u = np.zeros(N_INPUTS)
+    u[THRUST] = thrust
+    u[ELEVATOR] = elevator
+    u[AILERON] = u[RUDDER] = 0.0
+    return u
+
+
+def _limits(fa: FlexibleAircraft, thrust: float, elevator: float) -> tuple[str, ...]:
+    ac = fa.aircraft
+    out = []
+    tmax = min(e.max_thrust_N for e in ac.engines)
+    if thrust > tmax:
+        out.append(f"thrust {thrust:.1f} N per engine exceeds the engines' {tmax:.0f} N")
+    if abs(elevator) > ac.horizontal_tail.control_max:
+        out.append(f"|dhat_e| = {abs(elevator):.3f} exceeds elevator_max {ac.horizontal_tail.control_max}")
+    return tuple(out)
+
+
+def _check(sol, scale, what, speed):
+    if not sol.success or not np.all(np.isfinite(sol.x)):
+        raise TrimError(f"{what} trim at {speed} m/s did not converge: {sol.message}")
+
+
+def trim_quasi_rigid(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray) -> Trim:
+    """Trim of the quasi-rigid aircraft (Table 2)."""
+    mt = fa.tensors
+    weight = mt.mass_kg * env[2]
+
+    def state(w):
+        th = w[0]
+        y = np.zeros(12)
+        y[QR_THETA] = [0.0, th, 0.0]
+        y[QR_V] = speed_m_s * np.array([np.cos(th), 0.0, np.sin(th)])
+        return y
+
+    def resid(w):
+        yd = dynamics.rhs_quasi_rigid(0.0, state(w), _inputs(w[1], w[2]), env, mt)
+        pd = mt.M_rigid @ yd[6:12]  # momentum rates, [N, N m]
+        return np.array([pd[0], pd[2], pd[4]]) / weight
+
+    sol = least_squares(resid, np.array([0.0, weight / 80.0, -0.2]), x_scale=[0.05, 50.0, 0.1],
+                        xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200)
+    _check(sol, weight, "quasi-rigid", speed_m_s)
+    th, T, de = sol.x
+    y0 = state(sol.x)
+    u0 = _inputs(T, de)
+    yd = dynamics.rhs_quasi_rigid(0.0, y0, u0, env, mt)
+    res = float(np.max(np.abs(mt.M_rigid @ yd[6:12])))
+    if res > 1e-6 * weight:
+        raise TrimError(f"no quasi-rigid trim at {speed_m_s} m/s (residual {res:.3g})")
+    warn = _limits(fa, T, de) + (("negative thrust: the aircraft must glide or brake",) if T < 0 else ())
+    return Trim("quasi_rigid", speed_m_s, env, th, T, de, y0, u0, res, warn)
+
+
+def trim_complete(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray,
+                  guess: Trim | None = None) -> Trim:
+    """Trim of the complete (flexible) aircraft (Table 1)."""
+    L, mt = fa.layout, fa.tensors
+    ne = L.n_elastic
+    weight = mt.mass_kg * env[2]
+    guess = trim_quasi_rigid(fa, speed_m_s, env) if guess is None else guess
+    kdiag = np.concatenate([np.diag(mt.K_b), np.diag(mt.K_t)])
+
+    def state(w):
+        th = w[0]
+        pos = np.zeros(L.n_velocity)
+        pos[L.theta] = [0.0, th, 0.0]
+        pos[L.V_elastic] = w[3:]
+        V = np.zeros(L.n_velocity)
+        V[L.V_v] = speed_m_s * np.array([np.cos(th), 0.0, np.sin(th)])
+        return fa.state_from_velocities(pos, V)
+
+    def rates(w):
+        return dynamics.rhs(0.0, state(w), _inputs(w[1], w[2]), env, mt)[L.momenta]
+
+    rscale = np.concatenate([[weight, weight, weight], [weight, weight, weight], kdiag * 0.01])
+
+    def resid(w):
+        r = rates(w) / rscale
+        return np.concatenate([r[[0, 2, 4]], r[6:]])
+
+    w0 = np.concatenate([[guess.pitch_rad, guess.thrust_per_engine_N, guess.elevator_hat], np.zeros(ne)])
+    w0[3:] = np.linalg.solve(np.block([[mt.K_b, np.zeros((mt.nb2, mt.nt2))], [np.zeros((mt.nt2, mt.nb2)), mt.K_t]]),
+                             rates(w0)[6:])  # static deflection under the rigid trim loads
+    sol = least_squares(resid, w0, x_scale=np.concatenate([[0.05, 50.0, 0.1], 0.01 * np.ones(ne)]),
+                        xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=400)
+    _check(sol, weight, "complete", speed_m_s)
+    w = sol.x
+    x0 = state(w)
+    u0 = _inputs(w[1], w[2])
+    res = float(np.max(np.abs(rates(w))))
+    if res > 1e-6 * weight:
+        raise TrimError(f"no complete-model trim at {speed_m_s} m/s (residual {res:.3g})")
+    warn = _limits(fa, w[1], w[2]) + (("negative thrust",) if w[1] < 0 else ())
+    return Trim("complete", speed_m_s, env, w[0], w[1], w[2], x0, u0, res, warn)

@@ -1,0 +1,333 @@
+"""Turn an :class:`Aircraft` into the constant arrays the equations of motion use.
+
+Everything here is computed once per aircraft and mode count:
+
+* modal stiffness K_i = int EI U''^T U'' dy and torsion stiffness
+  K_i(torsion) = int GJ Psi'^T Psi' dy (Eq. 46), block-diagonal over r, l;
+* the mass model as point masses (exact to second mass moments, see
+  :func:`mass_points`) and from it the mass matrix of Eq. (7) as an exact
+  quadratic polynomial in the bending coordinates, M(q) = M0 + q_j M1_j +
+  q_j q_k M2_jk (Eqs. 7-9 depend on q only through U_i q_i);
+* gravity, Eq. (22), as constant matrices acting on g in body axes;
+* aerodynamic strips (quarter-chord points, Eqs. 13-21) and engines (Eq. 12).
+
+The result, :class:`ModelTensors`, is a NamedTuple of arrays so that the
+right-hand side can run either as plain numpy or compiled by numba from the
+same source.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .aircraft import Aircraft
+from .layout import StateLayout
+from .shapes import ModeShapes
+
+RIGHT, LEFT, BODY = 0, 1, 2
+
+# The left half-wing's torsion coordinates are nose-up positive, so that a
+# mirror-symmetric state has equal right and left coordinates (as Table 1
+# reports them): psi_ly = -Psi(y) xi_l, since y_l points left and a positive
+# rotation about y_l is nose-down (Eq. 17 has alpha_l = ... - psi_ly).
+LEFT_TORSION_SIGN = -1.0
+
+
+class ModelTensors(NamedTuple):
+    # sizes and block bounds of V = [v, omega, s (2nb), eta (2nt)] (layout.py)
+    nb2: int
+    nt2: int
+    nV: int
+    # structure
+    K_b: np.ndarray  # (2nb, 2nb) [N/m]
+    K_t: np.ndarray  # (2nt, 2nt) [N m/rad]
+    D_b: np.ndarray
+    D_t: np.ndarray
+    # mass matrix polynomial (Eq. 7)
+    M0: np.ndarray  # (nV, nV)
+    M1: np.ndarray  # (2nb, nV*nV)
+    M2: np.ndarray  # (2nb*2nb, nV*nV) symmetrised: d2M/dq_j dq_k
+    # gravity (Eq. 22): F_g = m g_b, M_g = (s0 + S1 q) x g_b, Q_g = GQ g_b, Theta_g = GT g_b
+    mass_kg: float
+    s0: np.ndarray  # (3,)
+    S1: np.ndarray  # (3, 2nb)
+    GQ: np.ndarray  # (2nb, 3)
+    GT: np.ndarray  # (2nt, 3)
+    # loaded points: aerodynamic strips then engines; rows of C_i, positions in component axes
+    Cx: np.ndarray  # (N, 3) first row of C_i for each point
+    Cy: np.ndarray
+    Cz: np.ndarray
+    rx: np.ndarray  # (N,)
+    ry: np.ndarray
+    rz: np.ndarray
+    Ub: np.ndarray  # (N, 2nb) bending shape at the point (zero off its wing)
+    Pt: np.ndarray  # (N, 2nt) torsion shape at the point
+    # aerodynamic strips (the first n_strips points)
+    n_strips: int
+    width: np.ndarray  # strip width [m]
+    chord: np.ndarray
+    fwd: np.ndarray  # (N_s, 3) chordwise forward unit vector, component axes
+    nrm: np.ndarray  # (N_s, 3) zero-incidence lift direction
+    hinge: np.ndarray  # (N_s, 3) nose-up rotation axis (fwd x nrm)
+    twist_sign: np.ndarray  # +1 where nose-up twist is +psi_y, -1 on the left wing, 0 on tails
+    CL0: np.ndarray
+    CLa: np.ndarray
+    CD0: np.ndarray
+    CDa: np.ndarray
+    Cm: np.ndarray
+    G_ctrl: np.ndarray  # (N_s, 3) lift-coefficient increment per (dhat_a, dhat_e, dhat_r)
+    # engines (the remaining points)
+    engine_pair: np.ndarray  # (N_e,) int index into u
+    # rigid-body blocks for the quasi-rigid model
+    M_rigid: np.ndarray  # (6, 6) M0 rigid block (Eq. 30, q = 0)
+
+
+# ------------------------------------------------------------ quadrature
+def _span_quadrature(y_stations: np.ndarray, per_interval: int = 8):
+    """Composite Gauss-Legendre nodes/weights over the station intervals."""
+    g, w = np.polynomial.legendre.leggauss(per_interval)
+    ys, ws = [], []
+    for a, b in zip(y_stations[:-1], y_stations[1:]):
+        ys.append(0.5 * (b - a) * g + 0.5 * (a + b))
+        ws.append(0.5 * (b - a) * w)
+    return np.concatenate(ys), np.concatenate(ws)
+
+
+def modal_stiffness(ac: Aircraft, shapes: ModeShapes) -> tuple[np.ndarray, np.ndarray]:
+    """Per-half-wing modal stiffness from EI and GJ (or as given), Eq. (46)."""
+    st = ac.wing.stations
+    y, w = _span_quadrature(st.y_m)
+    EI = np.interp(y, st.y_m, st.EI_Nm2)
+    GJ = np.interp(y, st.y_m, st.GJ_Nm2)
+    U2 = shapes.bending_d2(y)
+    P1 = shapes.torsion_d1(y)
+    K_b = (U2 * (EI * w)[:, None]).T @ U2
+    K_t = (P1 * (GJ * w)[:, None]).T @ P1
+    if ac.wing.modal_bending_N_m is not None and ac.wing.modal_bending_N_m.shape == K_b.shape:
+        K_b = ac.wing.modal_bending_N_m.copy()
+    if ac.wing.modal_torsion_Nm_rad is not None and ac.wing.modal_torsion_Nm_rad.shape == K_t.shape:
+        K_t = ac.wing.modal_torsion_Nm_rad.copy()
+    return K_b, K_t
+
+
+# ------------------------------------------------------------ mass model
+class MassPoints(NamedTuple):
+    component: np.ndarray  # RIGHT / LEFT / BODY
+    r: np.ndarray  # (n, 3) position in component axes
+    m: np.ndarray  # (n,)
+    J_own: np.ndarray  # (3, 3) body-axes inertia of body masses about their own centres
+
+
+def mass_points(ac: Aircraft) -> MassPoints:
+    """The aircraft's mass as point masses.
+
+    Each spanwise quadrature section of the wing becomes two point masses on
+    the chord line at e +/- k, with e the centre-of-mass offset and
+    k^2 = I_ea/m - e^2: this reproduces the section's mass, first and second
+    chordwise moments exactly, and the kinetic energy of Eq. (4) is
+    quadratic in position, so the mass matrix is exact.  The left half-wing
+    is the mirror image (x -> -x in its own axes).  Engines and wing point
+    masses move with the wing; body point masses are rigid (h, v, fuselage).
+    """
+    st = ac.wing.stations
+    y, w = _span_quadrature(st.y_m)
+    m = np.interp(y, st.y_m, st.mass_kg_m) * w
+    e = np.interp(y, st.y_m, st.cg_offset_m)
+    i_ea = np.interp(y, st.y_m, st.torsional_inertia_kg_m) * w
+    k = np.sqrt(np.maximum(i_ea / m - e**2, 0.0))
+    xs = np.concatenate([e + k, e - k])
+    ys = np.concatenate([y, y])
+    ms = np.concatenate([m, m]) / 2
+    wing_pts = [np.column_stack([xs, ys, np.zeros_like(xs)])]
+    wing_m = [ms]
+    for pm in ac.point_masses:
+        if pm.on == "wing":
+            wing_pts.append(pm.position_m[None, :])
+            wing_m.append(np.array([pm.mass_kg]))
+    for eng in ac.engines:
+        if eng.mass_kg > 0:
+            wing_pts.append(eng.position_m[None, :])
+            wing_m.append(np.array([eng.mass_kg]))
+    r_right = np.vstack(wing_pts)
+    m_right = np.concatenate(wing_m)
+    r_left = r_right * np.array([-1.0, 1.0, 1.0])
+    body = [pm for pm in ac.point_masses if pm.on == "body"]
+    r_body = np.array([pm.position_m for pm in body]).reshape(-1, 3)
+    m_body = np.array([pm.mass_kg for pm in body])
+    J_own = np.diag(np.sum([pm.inertia_kg_m2 for pm in body], axis=0)) if body else np.zeros((3, 3))
+    comp = np.concatenate([np.full(len(m_right), RIGHT), np.full(len(m_right), LEFT), np.full(len(m_body), BODY)])
+    return MassPoints(comp, np.vstack([r_right, r_left, r_body]), np.concatenate([m_right, m_right, m_body]), J_own)
+
+
+def _skew(a: np.ndarray) -> np.ndarray:
+    return np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+
+
+def _point_velocity_maps(ac: Aircraft, shapes: ModeShapes, pts: MassPoints, layout: StateLayout, q: np.ndarray):
+    """A_k with v_bar_k = A_k V for every mass point, Eq. (5); q = [q_r, q_l]."""
+    C = {RIGHT: ac.C_r, LEFT: ac.C_l, BODY: np.eye(3)}
+    nb = layout.nb
+    U = shapes.bending(pts.r[:, 1]) if nb else np.zeros((len(pts.m), 0))
+    Psi = shapes.torsion(pts.r[:, 1]) if layout.nt else np.zeros((len(pts.m), 0))
+    A = np.zeros((len(pts.m), 3, layout.n_velocity))
+    for k, (c, r) in enumerate(zip(pts.component, pts.r)):
+        Ci = C[int(c)]
+        A[k, :, layout.V_v] = Ci
+        if c == BODY:
+            A[k, :, layout.V_omega] = -_skew(r)
+            continue
+        qs = q[:nb] if c == RIGHT else q[nb:]
+        ru = r + np.array([0.0, 0.0, U[k] @ qs])
+        A[k, :, layout.V_omega] = -_skew(ru) @ Ci  # (r + u)~^T C_i omega
+        s_blk = layout.V_s_r if c == RIGHT else layout.V_s_l
+        e_blk = layout.V_eta_r if c == RIGHT else layout.V_eta_l
+        A[k, 2, s_blk] = U[k]  # U_i s_i, bending along z_i
+        sign = 1.0 if c == RIGHT else LEFT_TORSION_SIGN
+        A[k, :, e_blk] = np.outer([r[2], 0.0, -r[0]], sign * Psi[k])  # r~^T Psi eta: e_y x r
+    return A
+
+
+def mass_matrix_direct(ac: Aircraft, shapes: ModeShapes, layout: StateLayout, q: np.ndarray,
+                       pts: MassPoints | None = None) -> np.ndarray:
+    """M(q) of Eq. (7) summed point by point from T = 1/2 sum m v^T v (Eq. 4)."""
+    pts = mass_points(ac) if pts is None else pts
+    A = _point_velocity_maps(ac, shapes, pts, layout, np.asarray(q, float))
+    M = np.einsum("k,kia,kib->ab", pts.m, A, A)
+    M[layout.V_omega, layout.V_omega] += pts.J_own
+    return M
+
+
+def _mass_polynomial(ac, shapes, layout, pts):
+    """Exact coefficients of the quadratic M(q) by evaluation at unit steps."""
+    nq, nV = 2 * layout.nb, layout.n_velocity
+    M0 = mass_matrix_direct(ac, shapes, layout, np.zeros(nq), pts)
+    M1 = np.zeros((nq, nV, nV))
+    M2 = np.zeros((nq, nq, nV, nV))  # d2M/dq_j dq_k
+    e = np.eye(nq)
+    Mp = [mass_matrix_direct(ac, shapes, layout, e[j], pts) for j in range(nq)]
+    Mm = [mass_matrix_direct(ac, shapes, layout, -e[j], pts) for j in range(nq)]
+    for j in range(nq):
+        M1[j] = (Mp[j] - Mm[j]) / 2
+        M2[j, j] = Mp[j] + Mm[j] - 2 * M0
+    for j in range(nq):
+        for k in range(j + 1, nq):
+            Mjk = mass_matrix_direct(ac, shapes, layout, e[j] + e[k], pts)
+            M2[j, k] = M2[k, j] = Mjk - Mp[j] - Mp[k] + M0
+    return M0, M1.reshape(nq, nV * nV), M2.reshape(nq * nq, nV * nV)
+
+
+# ------------------------------------------------------------ loaded points
+def _strips(ac: Aircraft, shapes: ModeShapes, layout: StateLayout):
+    """Quarter-chord strip points of both half-wings and both stabilisers."""
+    wing, st = ac.wing, ac.wing.stations
+    n = wing.n_strips
+    edges = np.linspace(0.0, wing.half_length_m, n + 1)
+    y = 0.5 * (edges[1:] + edges[:-1])
+    width = np.diff(edges)
+
+    def at(a):
+        return np.interp(y, st.y_m, a)
+
+    chord, xac = at(st.chord_m), at(st.ac_offset_m)
+    coef = {k: at(getattr(st, k)) for k in ("CL0", "CLalpha", "CD0", "CDalpha", "Cm_ac")}
+    in_ail = ((y >= wing.aileron_y_m[0]) & (y <= wing.aileron_y_m[1])).astype(float)
+    rows = []
+    for side, sgn in ((RIGHT, 1.0), (LEFT, -1.0)):
+        C = ac.C_r if side == RIGHT else ac.C_l
+        for k in range(n):
+            rows.append(dict(
+                comp=side, C=C, r=np.array([sgn * xac[k], y[k], 0.0]), width=width[k], chord=chord[k],
+                fwd=np.array([sgn, 0.0, 0.0]), nrm=np.array([0.0, 0.0, -1.0]), twist=sgn,
+                CL0=coef["CL0"][k], CLa=coef["CLalpha"][k], CD0=coef["CD0"][k], CDa=coef["CDalpha"][k],
+                Cm=coef["Cm_ac"][k],
+                # Eqs. (15), (17): -dhat_a on the right, +dhat_a on the left
+                ctrl=np.array([-sgn * in_ail[k], 0.0, 0.0]),
+            ))
+    for surf, axis, ctrl in ((ac.horizontal_tail, 1, 1), (ac.vertical_tail, 2, 2)):
+        e = np.linspace(-surf.span_m / 2, surf.span_m / 2, surf.n_strips + 1)
+        mids = 0.5 * (e[1:] + e[:-1])
+        for k, s in enumerate(mids):
+            r = surf.position_m.copy()
+            r[axis] += s
+            g = np.zeros(3)
+            g[ctrl] = 1.0
+            nrm = np.array([0.0, 0.0, -1.0]) if axis == 1 else np.array([0.0, -1.0, 0.0])  # Eqs. (18), (20)
+            rows.append(dict(comp=BODY, C=np.eye(3), r=r, width=e[1] - e[0], chord=surf.chord_m,
+                             fwd=np.array([1.0, 0.0, 0.0]), nrm=nrm, twist=0.0, CL0=surf.CL0, CLa=surf.CLalpha,
+                             CD0=surf.CD0, CDa=surf.CDalpha, Cm=surf.Cm_ac, ctrl=g))
+    return rows
+
+
+def _shape_rows(comp, yk, shapes, layout):
+    nb, nt = layout.nb, layout.nt
+    ub, pt = np.zeros(2 * nb), np.zeros(2 * nt)
+    if comp != BODY:
+        off_b = 0 if comp == RIGHT else nb
+        off_t = 0 if comp == RIGHT else nt
+        if nb:
+            ub[off_b:off_b + nb] = shapes.bending([yk])[0]
+        if nt:
+            sign = 1.0 if comp == RIGHT else LEFT_TORSION_SIGN
+            pt[off_t:off_t + nt] = sign * shapes.torsion([yk])[0]
+    return ub, pt
+
+
+def build_tensors(ac: Aircraft, layout: StateLayout) -> ModelTensors:
+    """All constant arrays of the complete model for ``layout``'s mode counts."""
+    shapes = ModeShapes(ac.wing.half_length_m, layout.nb, layout.nt)
+    nb, nt = layout.nb, layout.nt
+    Kb1, Kt1 = modal_stiffness(ac, shapes)
+    zb, zt = np.zeros((nb, nb)), np.zeros((nt, nt))
+    K_b = np.block([[Kb1, zb], [zb, Kb1]])
+    K_t = np.block([[Kt1, zt], [zt, Kt1]])
+    c = ac.wing.stiffness_damping_s
+    pts = mass_points(ac)
+    M0, M1, M2 = _mass_polynomial(ac, shapes, layout, pts)
+
+    # gravity, Eq. (22): sums over the point masses
+    Cs = {RIGHT: ac.C_r, LEFT: ac.C_l, BODY: np.eye(3)}
+    s0 = np.zeros(3)
+    S1 = np.zeros((3, 2 * nb))
+    GQ = np.zeros((2 * nb, 3))
+    GT = np.zeros((2 * nt, 3))
+    for comp, r, m in zip(pts.component, pts.r, pts.m):
+        C = Cs[int(comp)]
+        s0 += m * C.T @ r
+        ub, pt = _shape_rows(comp, r[1], shapes, layout)
+        S1 += m * np.outer(C.T[:, 2], ub)
+        GQ += m * np.outer(ub, C[2])
+        GT += m * np.outer(pt, r[2] * C[0] - r[0] * C[2])
+
+    strips = _strips(ac, shapes, layout)
+    points = []
+    for s in strips:
+        ub, pt = _shape_rows(s["comp"], s["r"][1], shapes, layout)
+        points.append((s["C"], s["r"], ub, pt))
+    for side, sgn in ((RIGHT, 1.0), (LEFT, -1.0)):
+        for eng in ac.engines:
+            r = eng.position_m * np.array([sgn, 1.0, 1.0])
+            ub, pt = _shape_rows(side, r[1], shapes, layout)
+            points.append((ac.C_r if side == RIGHT else ac.C_l, r, ub, pt))
+    C_all = np.array([p[0] for p in points])
+    r_all = np.array([p[1] for p in points])
+    arr = lambda key: np.array([s[key] for s in strips], dtype=float)  # noqa: E731
+    fwd, nrm = arr("fwd"), arr("nrm")
+    return ModelTensors(
+        nb2=2 * nb, nt2=2 * nt, nV=layout.n_velocity,
+        K_b=K_b, K_t=K_t, D_b=c * K_b, D_t=c * K_t,
+        M0=M0, M1=M1, M2=M2,
+        mass_kg=float(pts.m.sum()), s0=s0, S1=S1, GQ=GQ, GT=GT,
+        Cx=np.ascontiguousarray(C_all[:, 0, :]), Cy=np.ascontiguousarray(C_all[:, 1, :]),
+        Cz=np.ascontiguousarray(C_all[:, 2, :]),
+        rx=r_all[:, 0].copy(), ry=r_all[:, 1].copy(), rz=r_all[:, 2].copy(),
+        Ub=np.array([p[2] for p in points]).reshape(len(points), 2 * nb),
+        Pt=np.array([p[3] for p in points]).reshape(len(points), 2 * nt),
+        n_strips=len(strips), width=arr("width"), chord=arr("chord"), fwd=fwd, nrm=nrm,
+        hinge=np.cross(fwd, nrm), twist_sign=arr("twist"),
+        CL0=arr("CL0"), CLa=arr("CLa"), CD0=arr("CD0"), CDa=arr("CDa"), Cm=arr("Cm"),
+        G_ctrl=np.array([s["ctrl"] for s in strips]),
+        engine_pair=np.array([e.pair - 1 for e in ac.engines] * 2, dtype=np.int64),
+        M_rigid=M0[:6, :6].copy(),
+    )
