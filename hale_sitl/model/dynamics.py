@@ -229,9 +229,19 @@ def rhs_restrained(t, z, rigid, u, env, mt):
     return np.concatenate((z[ne:], np.linalg.solve(Mq[6:, 6:], pe_dot)))
 
 
+def accelerations(x, xdot, mt):
+    """V_dot = M^-1 (p_dot - M_dot V) with M_dot = sum_j (dM/dq_j) s_j (from Eq. 10)."""
+    nV, nq = mt.nV, mt.nb2
+    qb = x[6:6 + nq]
+    V = velocities(x, mt)
+    sb = V[6:6 + nq]
+    dM = (sb @ mt.M1 + ((np.outer(sb, qb).ravel()) @ mt.M2)).reshape(nV, nV)
+    return np.linalg.solve(mass_matrix(qb, mt), xdot[nV:] - dM @ V)
+
+
 _COMPILED = None
 _KERNEL_FUNCTIONS = ("euler_dcm", "_cross", "mass_matrix", "kinetic_gradient", "_loads", "euler_rates",
-                     "generalized_forces", "rhs", "velocities", "rhs_quasi_rigid", "rhs_restrained")
+                     "generalized_forces", "rhs", "velocities", "rhs_quasi_rigid", "rhs_restrained", "accelerations")
 
 
 def compiled():
