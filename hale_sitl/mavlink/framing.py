@@ -71,27 +71,42 @@ class FrameParser:
         self._pending = b""
         out = []
         i, n = 0, len(buf)
+        covered = 0  # bytes before this belong to a bad frame already counted
         while i < n:
             if buf[i] not in (MAGIC_V1, MAGIC_V2):
                 j = i + 1
                 while j < n and buf[j] not in (MAGIC_V1, MAGIC_V2):
                     j += 1
-                self.counters.dropped_malformed += 1
+                if j > covered:
+                    self.counters.dropped_malformed += 1
                 i = j
                 continue
             total = self._frame_length(buf, i)
             if total is None or i + total > n:
                 if stream and n - i < MAX_STREAM_BUFFER:
                     self._pending = buf[i:]
-                else:
+                    break
+                if i >= covered:
                     self.counters.dropped_malformed += 1
-                break
+                covered = n
+                i += 1  # a truncated frame may still hide a complete one
+                continue
             frame = buf[i : i + total]
-            i += total
-            msg = self._check_and_decode(frame)
+            msg, reason = self._check_and_decode(frame)
             if msg is not None:
+                i += total
                 self.counters.received += 1
                 out.append((msg, frame))
+                continue
+            if i >= covered:
+                setattr(self.counters, reason, getattr(self.counters, reason) + 1)
+            if reason == "dropped_unknown":  # CRC unverifiable: skip it whole
+                i += total
+                continue
+            # resynchronise on the next magic byte inside the bad frame, so a
+            # truncated packet cannot hide the good one that follows it
+            covered = max(covered, i + total)
+            i += 1
         return out
 
     @staticmethod
@@ -104,34 +119,30 @@ class FrameParser:
         signed = buf[i + 2] & mavlink.MAVLINK_IFLAG_SIGNED
         return HEADER_V2 + length + 2 + (SIGNATURE_LEN if signed else 0)
 
-    def _check_and_decode(self, frame: bytes):
+    def _check_and_decode(self, frame: bytes) -> tuple[object, str]:
+        """(message, "") or (None, name of the counter to increment)."""
         v2 = frame[0] == MAGIC_V2
         header = HEADER_V2 if v2 else HEADER_V1
         if v2:
             incompat = frame[2]
             if incompat & ~mavlink.MAVLINK_IFLAG_SIGNED:
-                self.counters.dropped_malformed += 1
-                return None
+                return None, "dropped_malformed"
             msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
             sig_len = SIGNATURE_LEN if incompat & mavlink.MAVLINK_IFLAG_SIGNED else 0
         else:
             msg_id = frame[5]
             sig_len = 0
         if len(frame) < header + 2 + sig_len:
-            self.counters.dropped_malformed += 1
-            return None
+            return None, "dropped_malformed"
         msg_type = mavlink.mavlink_map.get(msg_id)
         if msg_type is None:
-            self.counters.dropped_unknown += 1
-            return None
+            return None, "dropped_unknown"
         crc_at = len(frame) - sig_len - 2
         (crc_wire,) = struct.unpack_from("<H", frame, crc_at)
         crc = mavlink.x25crc(bytearray(frame[1:crc_at]) + bytearray([msg_type.crc_extra]))
         if crc.crc != crc_wire:
-            self.counters.dropped_bad_crc += 1
-            return None
+            return None, "dropped_bad_crc"
         try:
-            return self._mav.decode(bytearray(frame))
+            return self._mav.decode(bytearray(frame)), ""
         except (mavlink.MAVError, struct.error, ValueError, TypeError):
-            self.counters.dropped_malformed += 1
-            return None
+            return None, "dropped_malformed"
