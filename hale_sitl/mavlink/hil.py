@@ -71,10 +71,9 @@ class HilLink:
                  mag_rate_hz: float | None = None, baro_rate_hz: float | None = None) -> None:
         self.transport = transport or open_link(url, system_id=system_id, component_id=component_id, tlog=tlog)
         self.stats = HilCounters()
-        self.streams = StreamScheduler({
-            M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
-            M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: None,
-        })
+        self._heartbeat = StreamScheduler({M.MAVLINK_MSG_ID_HEARTBEAT: 1.0})
+        self.streams = StreamScheduler({M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: None})
+        """Rates settable by the autopilot (HIL_STATE_QUATERNION, off)."""
         self._fields = StreamScheduler({1: mag_rate_hz, 2: baro_rate_hz})
         self._mag_every_call = mag_rate_hz is None
         self._baro_every_call = baro_rate_hz is None
@@ -97,10 +96,9 @@ class HilLink:
         self.transport.send(msg, time_s=time_s)
 
     def _tick(self, time_s: float) -> None:
-        for msg_id in self.streams.due(time_s):
-            if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
-                self._send(M.MAVLink_heartbeat_message(
-                    M.MAV_TYPE_GENERIC, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3), time_s)
+        if self._heartbeat.due(time_s):
+            self._send(M.MAVLink_heartbeat_message(
+                M.MAV_TYPE_GENERIC, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3), time_s)
 
     def send_heartbeat_if_due(self, time_s: float) -> None:
         """Send the 1 Hz HEARTBEAT if due at simulation time ``time_s`` [s]."""
