@@ -67,6 +67,12 @@ def _limits(fa: FlexibleAircraft, thrust: float, elevator: float) -> tuple[str, 
     return tuple(out)
 
 
+def _force_scale(mt, speed_m_s, env) -> float:
+    """A force that sets the trim tolerances: weight plus q_inf times lifting area [N]."""
+    area = float(np.sum(mt.width * mt.chord))
+    return mt.mass_kg * env[2] + 0.5 * env[0] * speed_m_s**2 * area
+
+
 def _check(sol, scale, what, speed):
     if not sol.success or not np.all(np.isfinite(sol.x)):
         raise TrimError(f"{what} trim at {speed} m/s did not converge: {sol.message}")
@@ -75,7 +81,7 @@ def _check(sol, scale, what, speed):
 def trim_quasi_rigid(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray) -> Trim:
     """Trim of the quasi-rigid aircraft (Table 2)."""
     mt = fa.tensors
-    weight = mt.mass_kg * env[2]
+    weight = _force_scale(mt, speed_m_s, env)
 
     def state(w):
         th = w[0]
@@ -89,7 +95,7 @@ def trim_quasi_rigid(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray) ->
         pd = mt.M_rigid @ yd[6:12]  # momentum rates, [N, N m]
         return np.array([pd[0], pd[2], pd[4]]) / weight
 
-    sol = least_squares(resid, np.array([0.0, weight / 80.0, -0.2]), x_scale=[0.05, 50.0, 0.1],
+    sol = least_squares(resid, np.array([0.0, 0.01 * weight / 8.0, -0.2]), x_scale=[0.05, 50.0, 0.1],
                         xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200)
     _check(sol, weight, "quasi-rigid", speed_m_s)
     th, T, de = sol.x
@@ -108,7 +114,7 @@ def trim_complete(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray,
     """Trim of the complete (flexible) aircraft (Table 1)."""
     L, mt = fa.layout, fa.tensors
     ne = L.n_elastic
-    weight = mt.mass_kg * env[2]
+    weight = _force_scale(mt, speed_m_s, env)
     guess = trim_quasi_rigid(fa, speed_m_s, env) if guess is None else guess
     kdiag = np.concatenate([np.diag(mt.K_b), np.diag(mt.K_t)])
 

@@ -1,0 +1,38 @@
+"""Test aircraft built from the bundled file with fields changed."""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from importlib import resources
+
+from hale_sitl.model.aircraft import parse_aircraft
+from hale_sitl.model.model import FlexibleAircraft
+
+
+def bundled_dict() -> dict:
+    return tomllib.loads(resources.files("hale_sitl.data").joinpath("shampo.toml").read_text())
+
+
+def uniform_wing_dict(length=16.0, mass=0.75, EI=2e4, GJ=1e4, inertia=0.1, chord=1.0) -> dict:
+    """The Patil-Hodges-Cesnik HALE wing as a half-wing of the bundled aircraft."""
+    d = copy.deepcopy(bundled_dict())
+    n = 5
+    y = [length * i / (n - 1) for i in range(n)]
+    d["wing"].update(half_length_m=length, dihedral_rotation_deg=0.0, sweep_rotation_deg=0.0,
+                     aileron_y_m=[0.6 * length, 0.9 * length], stiffness_damping_s=0.0)
+    d["wing"].pop("modal_stiffness", None)
+    d["wing"]["stations"] = {
+        "y_m": y, "mass_kg_m": [mass] * n, "cg_offset_m": [0.0] * n, "torsional_inertia_kg_m": [inertia] * n,
+        "EI_Nm2": [EI] * n, "GJ_Nm2": [GJ] * n, "chord_m": [chord] * n, "ac_offset_m": [0.0] * n,
+        "CL0": [0.0] * n, "CLalpha": [6.28] * n, "CD0": [0.01] * n, "CDalpha": [0.0] * n, "Cm_ac": [0.0] * n,
+    }
+    d["point_mass"] = [pm for pm in d.get("point_mass", []) if pm["on"] == "body"]
+    for e in d["engine"]:
+        e["position_m"] = [0.0, length * e["pair"] / 5.0, 0.0]
+        e["mass_kg"] = 0.0
+    return d
+
+
+def build(d: dict, nb=2, nt=2) -> FlexibleAircraft:
+    return FlexibleAircraft.build(parse_aircraft(d, "test"), nb, nt)
