@@ -287,3 +287,19 @@ def bad_datagrams():
 
 def test_codec_time_is_simulation_time():
     assert codec.time_usec(1234.567891) == 1234567891
+
+
+def test_udpout_hil_link_sends_first():
+    listener = mavutil.mavlink_connection("udpin:127.0.0.1:0", dialect="common")
+    port = listener.port.getsockname()[1]
+    link = HilLink(f"udpout:127.0.0.1:{port}")
+    try:
+        link.send_sensors(2.0, imu(2.0))
+        m = listener.recv_match(type="HIL_SENSOR", blocking=True, timeout=2.0)
+        assert m is not None and m.time_usec == 2_000_000
+        listener.mav.hil_actuator_controls_send(2_000_000, [0.5] + [0.0] * 15, 0, 1)
+        cmd = link.wait_for_actuators(timeout_s=2.0)
+        assert cmd is not None and cmd.controls[0] == 0.5
+    finally:
+        link.close()
+        listener.close()

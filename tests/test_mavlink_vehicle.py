@@ -358,3 +358,22 @@ def test_tlog_records_both_directions(vehicle):
                           "--types", "PARAM_VALUE", str(vehicle.tlog_path)],
                          capture_output=True, text=True, timeout=30)
     assert "TRIM_ARSPD" in out.stdout
+
+
+def test_nonsense_values_answered_not_raised(vehicle):
+    c = gcs(vehicle)
+    try:
+        nan = float("nan")
+        c.mav.command_long_send(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, nan, 0, 0, 0, 0, 0, 0)
+        assert pump(vehicle, c, "COMMAND_ACK").result == M.MAV_RESULT_DENIED
+        c.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_ATTITUDE, nan,
+                                0, 0, 0, 0, 0)
+        assert pump(vehicle, c, "COMMAND_ACK").result == M.MAV_RESULT_DENIED
+        c.mav.param_set_send(1, 1, b"TRIM_ARSPD", nan, M.MAV_PARAM_TYPE_REAL32)
+        assert pump(vehicle, c, "PARAM_VALUE").param_value == 10.0  # unchanged
+        c.mav.param_set_send(1, 1, b"HB_MODE", 2.5, M.MAV_PARAM_TYPE_INT32)
+        assert pump(vehicle, c, "PARAM_VALUE").param_value == 0.0  # not an integer
+        c.mav.mission_request_int_send(1, 1, 5, M.MAV_MISSION_TYPE_MISSION)
+        assert pump(vehicle, c, "MISSION_ACK").type == M.MAV_MISSION_INVALID_SEQUENCE
+    finally:
+        c.close()

@@ -18,6 +18,7 @@ if it arrived after the last HIL_SENSOR was sent.  Older commands are stale
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -175,8 +176,8 @@ class HilLink:
         if getattr(msg, "target_system", 0) not in (0, self.transport.system_id):
             return
         if msg.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            ok = int(msg.param1) == M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and \
-                self.streams.set_interval(int(msg.param1), msg.param2)
+            ok = msg.param1 == M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and math.isfinite(msg.param2) and \
+                self.streams.set_interval(M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, msg.param2)
             result = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_DENIED
         else:
             result = M.MAV_RESULT_UNSUPPORTED

@@ -97,6 +97,11 @@ def _version_word(version: str) -> int:
     return (parts[0] << 24) | (parts[1] << 16) | (parts[2] << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
 
 
+def _int_param(value: float) -> int:
+    """COMMAND_LONG float parameter holding an id; -1 if not a finite number."""
+    return int(value) if np.isfinite(value) else -1
+
+
 def _name(value) -> str:
     if isinstance(value, (bytes, bytearray)):
         value = value.decode("ascii", "replace")
@@ -346,7 +351,7 @@ class VehicleServices:
 
     def _command(self, msg, command: int, p1: float, p2: float) -> None:
         if command == M.MAV_CMD_REQUEST_MESSAGE:
-            reply = self.build(int(p1), self.snapshot())
+            reply = self.build(_int_param(p1), self.snapshot())
             self._ack(msg, command, M.MAV_RESULT_ACCEPTED if reply is not None else M.MAV_RESULT_DENIED)
             if reply is not None:
                 self._send(reply)
@@ -354,9 +359,9 @@ class VehicleServices:
             self._ack(msg, command, M.MAV_RESULT_ACCEPTED)
             self._send(self.autopilot_version())
         elif command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            self._ack(msg, command, self.set_message_interval(int(p1), p2))
+            self._ack(msg, command, self.set_message_interval(_int_param(p1), p2 if np.isfinite(p2) else -2))
         elif command == M.MAV_CMD_GET_MESSAGE_INTERVAL:
-            msg_id = int(p1)
+            msg_id = _int_param(p1)
             if msg_id not in self.streams:
                 self._ack(msg, command, M.MAV_RESULT_DENIED)
                 return
