@@ -1,0 +1,130 @@
+"""Actuators between the normalised commands of an autopilot and the inputs
+of the equations of motion, Eq. (43).
+
+Command vector (the first seven channels of the MAVLink channel map, in the
+order of :data:`hale_sitl.model.layout.INPUT_NAMES`)::
+
+    c = [c_T1, c_T2, c_T3, c_T4, c_a, c_e, c_r]
+         0..1 (thrust of each engine pair)  -1..1 (surfaces)
+
+Target inputs: T_j = c_Tj * max_thrust_N of pair j (each engine of the pair),
+dhat_a = c_a * wing.aileron_max, dhat_e = c_e * horizontal_tail.control_max,
+dhat_r = c_r * vertical_tail.control_max.
+
+Each input follows its target through a first-order lag with a rate limit,
+integrated exactly (zero-order hold) over each physics step h::
+
+    y <- y + clip((1 - exp(-h / tau)) (target - y), -rate h, +rate h)
+
+==========  ==============  ===========================================
+input       lag tau [s]     rate limit
+==========  ==============  ===========================================
+thrust      0.20            1.0 x max_thrust per second (electric
+                            motor and propeller spin-up)
+surfaces    0.05            2.0 x control_max per second (full travel
+                            -max..+max in 1 s, a slow HALE servo)
+==========  ==============  ===========================================
+
+Bad commands are never passed on: a NaN/inf channel holds its last valid
+value (``nonfinite`` counter), a value outside its range is clipped
+(``out_of_range`` counter).  Counters count channel values, not messages.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hale_sitl.model.layout import AILERON, ELEVATOR, INPUT_NAMES, N_ENGINE_PAIRS, N_INPUTS, RUDDER, THRUST
+
+THRUST_TAU_S = 0.20
+SURFACE_TAU_S = 0.05
+THRUST_RATE_PER_S = 1.0
+"""Thrust rate limit as a fraction of max thrust per second."""
+SURFACE_RATE_PER_S = 2.0
+"""Surface rate limit as a fraction of control_max per second."""
+
+
+@dataclass
+class ClampCounters:
+    """Channel values replaced (NaN/inf) or clipped (outside range)."""
+
+    nonfinite: int = 0
+    out_of_range: int = 0
+    commands: int = 0
+
+
+class ActuatorModel:
+    """Lagged, rate-limited actuators of one aircraft.
+
+    Parameters
+    ----------
+    aircraft : hale_sitl.model.aircraft.Aircraft
+        Engine max thrusts and control-surface limits.
+    u0 : array_like
+        Initial inputs of Eq. (43) (e.g. a trim): the actuators start there.
+    thrust_tau_s, surface_tau_s : float
+        Lag time constants [s] (0: no lag).
+    thrust_rate, surface_rate : float
+        Rate limits as fractions of full scale per second (inf: none).
+    """
+
+    def __init__(self, aircraft, u0, *, thrust_tau_s: float = THRUST_TAU_S, surface_tau_s: float = SURFACE_TAU_S,
+                 thrust_rate: float = THRUST_RATE_PER_S, surface_rate: float = SURFACE_RATE_PER_S) -> None:
+        scale = np.zeros(N_INPUTS)
+        by_pair = {e.pair: e.max_thrust_N for e in aircraft.engines}
+        for j in range(N_ENGINE_PAIRS):
+            scale[THRUST.start + j] = by_pair.get(j + 1, 0.0)
+        scale[AILERON] = aircraft.wing.aileron_max
+        scale[ELEVATOR] = aircraft.horizontal_tail.control_max
+        scale[RUDDER] = aircraft.vertical_tail.control_max
+        self.scale = scale
+        """Input per unit command: N per engine, or dhat per unit."""
+        is_thrust = np.zeros(N_INPUTS, bool)
+        is_thrust[THRUST] = True
+        self.lower = np.where(is_thrust, 0.0, -1.0)
+        self.upper = np.ones(N_INPUTS)
+        self.tau = np.where(is_thrust, thrust_tau_s, surface_tau_s)
+        self.rate = np.where(is_thrust, thrust_rate, surface_rate) * scale
+        self.u = np.array(u0, dtype=float)
+        """Current inputs of Eq. (43) (what the equations see)."""
+        self.target = self.u.copy()
+        self.command = self.normalise(self.u)
+        """Last accepted (clamped) normalised command."""
+        self.counters = ClampCounters()
+
+    def normalise(self, u) -> np.ndarray:
+        """Inputs of Eq. (43) -> normalised command (inverse of the scaling)."""
+        u = np.asarray(u, float)
+        return np.divide(u, self.scale, out=np.zeros(N_INPUTS), where=self.scale != 0)
+
+    def set_command(self, controls) -> np.ndarray:
+        """Accept a normalised command (>= 7 channels; extra ones ignored).
+
+        Returns the clamped command now held.
+        """
+        c = np.asarray(controls, dtype=float).ravel()
+        if c.size < N_INPUTS:
+            raise ValueError(f"command has {c.size} channels, need {N_INPUTS} ({', '.join(INPUT_NAMES)})")
+        c = c[:N_INPUTS].copy()
+        bad = ~np.isfinite(c)
+        self.counters.commands += 1
+        if bad.any():
+            self.counters.nonfinite += int(bad.sum())
+            c[bad] = self.command[bad]
+        out = (c < self.lower) | (c > self.upper)
+        if out.any():
+            self.counters.out_of_range += int(out.sum())
+            c = np.clip(c, self.lower, self.upper)
+        self.command = c
+        self.target = c * self.scale
+        return c
+
+    def advance(self, h_s: float) -> np.ndarray:
+        """Move the inputs one physics step ``h_s`` [s] towards the target."""
+        with np.errstate(divide="ignore", over="ignore"):
+            k = np.where(self.tau > 0, -np.expm1(-h_s / np.maximum(self.tau, 1e-300)), 1.0)
+        du = np.clip(k * (self.target - self.u), -self.rate * h_s, self.rate * h_s)
+        self.u = self.u + du
+        return self.u

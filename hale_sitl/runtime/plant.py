@@ -1,0 +1,362 @@
+"""The plant: the complete model of the paper integrated at a fixed step,
+with actuators and sensors.  No MAVLink and no clock in here.
+
+Order of one :meth:`Plant.step` (one sensor period, ``substeps`` physics
+steps of ``h``):
+
+1. the command is clamped and held by the actuators (:mod:`.actuators`);
+2. for each physics step: actuators advance by h (zero-order hold), one
+   classical RK4 step of Eq. (2) with the compiled kernel, a truth-log row;
+3. the environment (ISA density and speed of sound at the new altitude, the
+   wind) is updated -- once per sensor period;
+4. divergence checks (:class:`DivergenceError`);
+5. sensors read the state at the end of the period.
+
+Physics rate.  The fastest mode of the linearised complete model at the
+default trim is the second bending/torsion pair at ~129 rad/s (20.6 Hz,
+damping ratio ~8e-4).  With RK4, |lambda h| = 0.26 at h = 2 ms: per step the
+amplitude error is (w h)^6 / 144 ~ 2e-6, i.e. a numerical damping ratio
+~1e-5, about 1 % of the (tiny) physical damping of that mode, and the phase
+error is negligible.  At 250 Hz (|lambda h| = 0.52) the numerical damping
+would be a third of the physical one.  So the default physics rate is
+500 Hz: two RK4 steps per 250 Hz sensor period.
+
+Divergence bounds (checked every sensor period):
+
+* non-finite state;
+* |tip deflection| > 0.4 half-span (linear beam modes meaningless), |tip
+  twist| > 30 deg;
+* |pitch| > 85 deg (the 3-2-1 Euler angles of Eq. (29) are singular at 90);
+* true airspeed < 0.5 x the stall speed sqrt(2 m g / (rho S C_Lmax)) with
+  C_Lmax = 1.4 and S the wing area, at the current density;
+* Mach >= 0.9;
+* altitude outside the standard atmosphere (-4 km .. 79 km).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from hale_sitl.analysis.trim import trim_complete
+from hale_sitl.model import dynamics
+from hale_sitl.model.layout import INPUT_NAMES
+from hale_sitl.model.model import FlexibleAircraft
+from hale_sitl.sensors.airdata import STANDARD_GRAVITY, IsaTable, isa_table
+from hale_sitl.sensors.geodesy import GeodeticOrigin
+from hale_sitl.sensors.models import SensorConfig, SensorSuite
+from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth
+
+from .actuators import ActuatorModel
+from .recorder import TruthRecorder
+
+CL_MAX_STALL = 1.4
+STALL_FRACTION = 0.5
+MACH_LIMIT = 0.9
+TIP_DEFLECTION_FRACTION = 0.4
+TIP_TWIST_LIMIT_RAD = math.radians(30.0)
+PITCH_LIMIT_RAD = math.radians(85.0)
+
+
+class DivergenceError(RuntimeError):
+    """The simulated aircraft left the model's domain; the run stops.
+
+    Attributes
+    ----------
+    time_s : float
+        Simulation time of the check that failed [s].
+    quantity : str
+        What was out of bounds.
+    """
+
+    def __init__(self, time_s: float, quantity: str, detail: str) -> None:
+        super().__init__(f"divergence at t = {time_s:.3f} s: {quantity} {detail}")
+        self.time_s, self.quantity = time_s, quantity
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Initial condition, rates and sensors of a plant.
+
+    Attributes
+    ----------
+    speed_m_s : float
+        Trim airspeed [m/s].
+    altitude_m : float
+        Initial altitude MSL [m] (the NED origin is at this altitude, Z = 0).
+    heading_deg : float
+        Initial heading psi [deg] (0 north, 90 east).
+    lat_deg, lon_deg : float
+        WGS-84 position of the NED origin [deg].
+    sensor_rate_hz : float
+        Rate of :meth:`Plant.step` and of the IMU/air data [Hz].
+    substeps : int
+        RK4 steps per sensor period (physics rate = sensor_rate * substeps).
+    gps_rate_hz : float
+        GPS fixes [Hz]; the sensor rate must be an integer multiple.
+    wind_ned_m_s : tuple
+        Uniform wind [m/s] (the trim is computed in still air).
+    sensors : SensorConfig
+    seed : int
+        Seed of the sensors' generator (when no generator is passed).
+    """
+
+    speed_m_s: float = 50.0
+    altitude_m: float = 18000.0
+    heading_deg: float = 0.0
+    lat_deg: float = 47.397742
+    lon_deg: float = 8.545594
+    sensor_rate_hz: float = 250.0
+    substeps: int = 2
+    gps_rate_hz: float = 10.0
+    wind_ned_m_s: tuple = (0.0, 0.0, 0.0)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.substeps < 1 or int(self.substeps) != self.substeps:
+            raise ValueError(f"substeps must be a positive integer (got {self.substeps})")
+        ratio = self.sensor_rate_hz / self.gps_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
+            raise ValueError(f"sensor_rate_hz {self.sensor_rate_hz} must be an integer multiple of gps_rate_hz {self.gps_rate_hz}")
+
+    @property
+    def physics_rate_hz(self) -> float:
+        return self.sensor_rate_hz * self.substeps
+
+
+@dataclass(frozen=True)
+class PlantOutput:
+    """What the plant hands out at the end of a sensor period (SI)."""
+
+    time_s: float
+    step: int
+    """Sensor periods done."""
+    imu: ImuSample
+    gps: GpsSample | None
+    """A fix every 1 / gps_rate_hz, None between fixes."""
+    truth: StateTruth
+    elastic: ElasticSample
+    controls: np.ndarray
+    """Normalised command held by the actuators (7)."""
+
+
+@dataclass
+class PlantCounters:
+    steps: int = 0
+    physics_steps: int = 0
+    rhs_calls: int = 0
+
+
+class Plant:
+    """The simulated aircraft (batch API: :meth:`step`).
+
+    Parameters
+    ----------
+    fa : FlexibleAircraft, optional
+        Default: the bundled aircraft with 2 + 2 modes per half-wing.
+    config : PlantConfig
+    rng : numpy.random.Generator, optional
+        Default ``numpy.random.default_rng(config.seed)``.
+    recorder : TruthRecorder, optional
+        Receives one row per physics step (and the initial state).
+    compiled : bool
+        Use the numba kernel (default) or plain numpy.
+    """
+
+    def __init__(self, fa: FlexibleAircraft | None = None, config: PlantConfig = PlantConfig(), *,
+                 rng: np.random.Generator | None = None, recorder: TruthRecorder | None = None,
+                 compiled: bool = True, isa: IsaTable | None = None) -> None:
+        self.fa = fa if fa is not None else FlexibleAircraft.from_file()
+        self.config = config
+        self.layout = self.fa.layout
+        self.kernel = dynamics.compiled() if compiled else dynamics
+        self.isa = isa or isa_table()
+        self.origin = GeodeticOrigin(config.lat_deg, config.lon_deg, config.altitude_m)
+        self.wind_ned = np.array(config.wind_ned_m_s, dtype=float)
+        self.g = STANDARD_GRAVITY
+        self.air = self.isa(config.altitude_m)
+        self.env = self._env()
+        self.trim = trim_complete(self.fa, config.speed_m_s, self._env(still=True))
+        x = self.trim.x0.copy()
+        x[self.layout.theta.start + 2] = math.radians(config.heading_deg)  # psi: heading-invariant dynamics
+        self.x = x
+        self.actuators = ActuatorModel(self.fa.aircraft, self.trim.u0)
+        self.sensors = SensorSuite(self.fa, self.origin, rng if rng is not None else np.random.default_rng(config.seed),
+                                   config.sensors, self.isa)
+        self.recorder = recorder
+        self.counters = PlantCounters()
+        self.dt = 1.0 / config.sensor_rate_hz
+        self.h = self.dt / config.substeps
+        self.gps_every = int(round(config.sensor_rate_hz / config.gps_rate_hz))
+        self.time_s = 0.0
+        self.step_index = 0
+        mt = self.fa.tensors
+        wing = self.fa.aircraft.wing
+        st = wing.stations
+        self._wing_area_m2 = 2.0 * float(np.trapezoid(st.chord_m, st.y_m))
+        self._weight_n = mt.mass_kg * self.g
+        if recorder is not None:
+            recorder.append(0.0, self.x, self.actuators.u, self.actuators.command)
+        self.output = self._measure()
+
+    # ---------------------------------------------------------- settings
+    @property
+    def trim_command(self) -> np.ndarray:
+        """Normalised command that holds the trim (7)."""
+        return self.actuators.normalise(self.trim.u0)
+
+    def set_wind(self, wind_ned_m_s) -> None:
+        """Uniform wind [m/s] NED from now on."""
+        self.wind_ned = np.array(wind_ned_m_s, dtype=float).reshape(3)
+        self.env = self._env()
+
+    def set_noise(self, enabled: bool) -> None:
+        self.sensors.set_noise(enabled)
+
+    def parameter_specs(self) -> list[dict]:
+        """The plant's settable parameters, for a MAVLink parameter store.
+
+        Each dict has ``name, default, min, max, is_int, description, apply``
+        where ``apply(value)`` makes the change take effect.
+        """
+        def wind(i):
+            def apply(value):
+                w = self.wind_ned.copy()
+                w[i] = value
+                self.set_wind(w)
+            return apply
+
+        specs = [dict(name=f"SIM_WIND_{a}", default=float(self.wind_ned[i]), min=-60.0, max=60.0, is_int=False,
+                      description=f"Uniform wind, {a} component NED [m/s]", apply=wind(i))
+                 for i, a in enumerate("NED")]
+        specs.append(dict(name="SIM_NOISE", default=1 if self.sensors.noise_enabled else 0, min=0, max=1, is_int=True,
+                          description="Sensor noise and bias on (1) or off (0)", apply=lambda v: self.set_noise(bool(v))))
+        return specs
+
+    # ---------------------------------------------------------- stepping
+    def _env(self, still: bool = False) -> np.ndarray:
+        a = self.air
+        w = np.zeros(3) if still else self.wind_ned
+        return np.array([a.density_kg_m3, a.speed_of_sound_m_s, self.g, w[0], w[1], w[2]])
+
+    def altitude_m(self, x=None) -> float:
+        x = self.x if x is None else x
+        return self.origin.alt_m - float(x[self.layout.R.start + 2])
+
+    def _rk4(self, t, x, u, h):
+        f, env, mt = self.kernel.rhs, self.env, self.fa.tensors
+        k1 = f(t, x, u, env, mt)
+        k2 = f(t + 0.5 * h, x + 0.5 * h * k1, u, env, mt)
+        k3 = f(t + 0.5 * h, x + 0.5 * h * k2, u, env, mt)
+        k4 = f(t + h, x + h * k3, u, env, mt)
+        self.counters.rhs_calls += 4
+        return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+    def step(self, command=None) -> PlantOutput:
+        """Advance one sensor period under a normalised command.
+
+        Parameters
+        ----------
+        command : array_like, optional
+            >= 7 normalised channels (thrust pairs 0..1, aileron, elevator,
+            rudder -1..1); None holds the previous command.
+
+        Raises
+        ------
+        DivergenceError
+            When a bound of the module docstring is crossed.
+        """
+        act = self.actuators
+        if command is not None:
+            act.set_command(command)
+        x, t = self.x, self.time_s
+        n = self.config.substeps
+        for i in range(n):
+            u = act.advance(self.h)
+            x = self._rk4(t, x, u, self.h)
+            self.counters.physics_steps += 1
+            t = (self.step_index * n + i + 1) * self.h  # no accumulated round-off
+            if self.recorder is not None:
+                self.recorder.append(t, x, u, act.command)
+        self.x, self.time_s = x, t
+        self.step_index += 1
+        self.counters.steps += 1
+        self._check()
+        self.air = self.isa(self.altitude_m())
+        self.env = self._env()
+        self.output = self._measure()
+        return self.output
+
+    def run(self, duration_s: float, controller=None) -> PlantOutput:
+        """Batch: step for ``duration_s`` [s]; ``controller(output) -> command``
+        (default: hold the current command)."""
+        n = int(round(duration_s / self.dt))
+        for _ in range(n):
+            self.step(None if controller is None else controller(self.output))
+        return self.output
+
+    # ---------------------------------------------------------- checks
+    def _check(self) -> None:
+        x, t, L = self.x, self.time_s, self.layout
+        if not np.all(np.isfinite(x)):
+            bad = [L.state_names[i] for i in np.flatnonzero(~np.isfinite(x))]
+            raise DivergenceError(t, "state", f"is not finite ({', '.join(bad[:6])})")
+        tips = self.fa.tip_values(x)
+        l = self.fa.aircraft.wing.half_length_m
+        for side in ("r", "l"):
+            d, tw = tips[f"tip_deflection_{side}_m"], tips[f"tip_twist_{side}_rad"]
+            if abs(d) > TIP_DEFLECTION_FRACTION * l:
+                raise DivergenceError(t, f"tip deflection ({side})", f"{d:.2f} m beyond +-{TIP_DEFLECTION_FRACTION * l:.2f} m")
+            if abs(tw) > TIP_TWIST_LIMIT_RAD:
+                raise DivergenceError(t, f"tip twist ({side})", f"{math.degrees(tw):.1f} deg beyond +-30 deg")
+        pitch = float(x[L.theta.start + 1])
+        if abs(pitch) > PITCH_LIMIT_RAD:
+            raise DivergenceError(t, "pitch", f"{math.degrees(pitch):.1f} deg beyond +-85 deg (Euler singularity)")
+        alt = self.altitude_m(x)
+        if not self.isa.h[0] <= alt <= self.isa.h[-1]:
+            raise DivergenceError(t, "altitude", f"{alt:.0f} m outside the standard atmosphere")
+        air = self.isa(alt)
+        V = self.kernel.velocities(x, self.fa.tensors)
+        C = dynamics.euler_dcm(*x[L.theta])
+        tas = float(np.linalg.norm(V[L.V_v] - C @ self.wind_ned))
+        v_stall = math.sqrt(2.0 * self._weight_n / (air.density_kg_m3 * self._wing_area_m2 * CL_MAX_STALL))
+        if not tas >= STALL_FRACTION * v_stall:
+            raise DivergenceError(t, "airspeed", f"{tas:.1f} m/s below {STALL_FRACTION} x stall speed {v_stall:.1f} m/s")
+        mach = tas / air.speed_of_sound_m_s
+        if mach >= MACH_LIMIT:
+            raise DivergenceError(t, "Mach number", f"{mach:.2f} >= {MACH_LIMIT}")
+
+    # ---------------------------------------------------------- sensors
+    def _measure(self) -> PlantOutput:
+        x, t, k = self.x, self.time_s, self.kernel
+        mt = self.fa.tensors
+        u = self.actuators.u
+        xdot = k.rhs(t, x, u, self.env, mt)
+        V = k.velocities(x, mt)
+        V_dot = k.accelerations(x, xdot, mt)
+        self.counters.rhs_calls += 1
+        s = self.sensors
+        kin = s.kinematics(t, x, V, V_dot, self.g, self.wind_ned)
+        gps = s.gps(kin) if self.step_index % self.gps_every == 0 else None
+        return PlantOutput(time_s=t, step=self.step_index, imu=s.imu(kin, self.air), gps=gps,
+                           truth=s.truth(kin, self.air), elastic=s.elastic(kin, x),
+                           controls=self.actuators.command.copy())
+
+    def close(self) -> None:
+        """Close the truth recorder (merge to truth.npz)."""
+        if self.recorder is not None:
+            self.recorder.close()
+
+
+def make_plant(config: PlantConfig = PlantConfig(), *, aircraft_path=None, log_dir=None, rng=None,
+               n_bending: int = 2, n_torsion: int = 2, fa: FlexibleAircraft | None = None) -> Plant:
+    """Build a plant (and its truth recorder in ``log_dir`` if given)."""
+    fa = fa if fa is not None else FlexibleAircraft.from_file(aircraft_path, n_bending, n_torsion)
+    rec = TruthRecorder(log_dir, fa.layout.state_names, INPUT_NAMES) if log_dir is not None else None
+    return Plant(fa, config, rng=rng, recorder=rec)
+
+
+__all__ = ["DivergenceError", "Plant", "PlantConfig", "PlantOutput", "make_plant", "replace"]

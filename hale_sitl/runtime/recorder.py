@@ -1,0 +1,131 @@
+"""Truth log: the full state (Eq. 29) and the inputs at the physics rate.
+
+Rows ``[t, x (n_state), u (7), c (7)]`` (time [s], state, inputs of Eq. (43)
+applied by the actuators during the step that ENDS at t -- the first row, at
+t = 0, carries the initial inputs -- and the normalised command held) are
+buffered and appended as raw little-endian float64 to ``truth.f64`` every
+``chunk_rows`` rows, with ``flush``; the column names are written first to
+``truth.json``.  :meth:`TruthRecorder.close` merges everything into
+``truth.npz`` (arrays ``t``, ``x``, ``u``, ``command`` and ``state_names``,
+``input_names``) and removes the raw file.  If the process dies before
+``close`` (SIGKILL) at most one chunk is lost and :func:`read_truth` still
+reads the raw file; SIGTERM and Ctrl-C go through ``close`` (see
+:mod:`hale_sitl.runtime.loop`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+RAW_NAME = "truth.f64"
+META_NAME = "truth.json"
+NPZ_NAME = "truth.npz"
+
+
+class TruthRecorder:
+    """Chunked writer of the truth log in directory ``log_dir``.
+
+    Parameters
+    ----------
+    log_dir : str or Path
+        Created if missing.
+    state_names, input_names : sequence of str
+    chunk_rows : int
+        Rows buffered between appends (500 = 1 s at 500 Hz).
+    """
+
+    def __init__(self, log_dir, state_names, input_names, chunk_rows: int = 500) -> None:
+        self.dir = Path(log_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.state_names, self.input_names = tuple(state_names), tuple(input_names)
+        self.n_cols = 1 + len(self.state_names) + 2 * len(self.input_names)
+        self._buf = np.empty((int(chunk_rows), self.n_cols))
+        self._n = 0
+        self.rows = 0
+        self.closed = False
+        meta = {"columns": ["t"] + list(self.state_names) + list(self.input_names)
+                + [f"cmd_{n}" for n in self.input_names],
+                "state_names": list(self.state_names), "input_names": list(self.input_names),
+                "dtype": "<f8", "n_cols": self.n_cols}
+        (self.dir / META_NAME).write_text(json.dumps(meta, indent=1))
+        self._raw = open(self.dir / RAW_NAME, "wb")
+        npz = self.dir / NPZ_NAME
+        if npz.exists():
+            npz.unlink()
+
+    @property
+    def path(self) -> Path:
+        """The final log (``truth.npz``; exists after :meth:`close`)."""
+        return self.dir / NPZ_NAME
+
+    def append(self, t: float, x, u, command) -> None:
+        """Buffer one row (time [s], state, inputs, normalised command)."""
+        row = self._buf[self._n]
+        ns, ni = len(self.state_names), len(self.input_names)
+        row[0] = t
+        row[1:1 + ns] = x
+        row[1 + ns:1 + ns + ni] = u
+        row[1 + ns + ni:] = command
+        self._n += 1
+        self.rows += 1
+        if self._n == self._buf.shape[0]:
+            self.flush()
+
+    def flush(self) -> None:
+        """Append the buffered rows to the raw file and flush it to the OS."""
+        if self._n and not self._raw.closed:
+            self._raw.write(np.ascontiguousarray(self._buf[: self._n], dtype="<f8").tobytes())
+            self._raw.flush()
+        self._n = 0
+
+    def close(self) -> Path:
+        """Flush, merge into ``truth.npz`` and remove the raw file (idempotent)."""
+        if self.closed:
+            return self.path
+        self.flush()
+        self._raw.close()
+        data = _read_raw(self.dir)
+        tmp = self.dir / (NPZ_NAME + ".tmp.npz")
+        np.savez(tmp, **data)
+        os.replace(tmp, self.path)
+        (self.dir / RAW_NAME).unlink(missing_ok=True)
+        self.closed = True
+        return self.path
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _read_raw(log_dir: Path) -> dict:
+    meta = json.loads((log_dir / META_NAME).read_text())
+    n_cols = int(meta["n_cols"])
+    raw = np.fromfile(log_dir / RAW_NAME, dtype="<f8")
+    rows = raw[: (raw.size // n_cols) * n_cols].reshape(-1, n_cols)
+    ns, ni = len(meta["state_names"]), len(meta["input_names"])
+    return {
+        "t": rows[:, 0].copy(), "x": rows[:, 1:1 + ns].copy(), "u": rows[:, 1 + ns:1 + ns + ni].copy(),
+        "command": rows[:, 1 + ns + ni:].copy(),
+        "state_names": np.array(meta["state_names"]), "input_names": np.array(meta["input_names"]),
+    }
+
+
+def read_truth(path) -> dict:
+    """Read a truth log: a directory (``truth.npz``, or the raw chunks of an
+    unfinished run) or a ``truth.npz`` file.  Returns arrays ``t`` (n,),
+    ``x`` (n, n_state), ``u`` (n, 7), ``command`` (n, 7), ``state_names``,
+    ``input_names``."""
+    p = Path(path)
+    if p.is_dir():
+        if (p / NPZ_NAME).exists():
+            p = p / NPZ_NAME
+        else:
+            return _read_raw(p)
+    with np.load(p) as z:
+        return {k: z[k] for k in z.files}

@@ -1,0 +1,80 @@
+"""ISA air data from ``ambiance`` as a lookup table, for use inside the loop.
+
+One ``ambiance.Atmosphere`` call costs about 0.4 ms, longer than a whole
+sensor period of physics, so the 1976 standard atmosphere is evaluated once
+(vectorised) on a 5 m altitude grid and interpolated linearly.  Density and
+pressure vary as exp(-h/H) with H >= 6 km, so the interpolation error is at
+most (5 m / H)^2 / 8 ~ 1e-7 relative: far below any sensor noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from ambiance import Atmosphere
+
+STANDARD_GRAVITY = 9.80665
+"""[m/s^2]"""
+RHO0_KG_M3 = 1.225
+"""Sea-level ISA density [kg/m^3] (defines equivalent/indicated airspeed)."""
+KELVIN = 273.15
+
+
+@dataclass(frozen=True)
+class Air:
+    """Air data at one altitude (SI)."""
+
+    altitude_m: float
+    density_kg_m3: float
+    speed_of_sound_m_s: float
+    pressure_pa: float
+    temperature_k: float
+
+
+class IsaTable:
+    """Tabulated ISA between ``lo_m`` and ``hi_m`` [m] with ``step_m`` spacing."""
+
+    def __init__(self, lo_m: float = -4000.0, hi_m: float = 79000.0, step_m: float = 5.0) -> None:
+        self.h = np.arange(lo_m, hi_m + step_m / 2, step_m)
+        atm = Atmosphere(self.h)
+        self.rho = np.asarray(atm.density, float)
+        self.a = np.asarray(atm.speed_of_sound, float)
+        self.p = np.asarray(atm.pressure, float)
+        self.T = np.asarray(atm.temperature, float)
+        self._p_rev = self.p[::-1].copy()
+        self._h_rev = self.h[::-1].copy()
+        self._lo, self._step = float(lo_m), float(step_m)
+
+    def __call__(self, altitude_m: float) -> Air:
+        """Air data at geometric altitude [m].
+
+        Raises
+        ------
+        ValueError
+            Outside the table (the standard atmosphere ends at 80 km).
+        """
+        h = float(altitude_m)
+        f = (h - self._lo) / self._step
+        i = int(np.floor(f)) if np.isfinite(f) else -1
+        if not 0 <= i < self.h.size - 1:
+            raise ValueError(f"altitude {h} m is outside the tabulated standard atmosphere "
+                             f"({self.h[0]:.0f} .. {self.h[-1]:.0f} m)")
+        w = f - i
+        lerp = lambda v: float(v[i] + w * (v[i + 1] - v[i]))  # noqa: E731
+        return Air(h, lerp(self.rho), lerp(self.a), lerp(self.p), lerp(self.T))
+
+    def pressure_altitude(self, pressure_pa: float) -> float:
+        """ISA altitude [m] at which the static pressure is ``pressure_pa`` [Pa]."""
+        return float(np.interp(pressure_pa, self._p_rev, self._h_rev))
+
+
+_DEFAULT: IsaTable | None = None
+
+
+def isa_table() -> IsaTable:
+    """The shared default table (built on first use, ~10 ms)."""
+    global _DEFAULT
+    if _DEFAULT is None:
+        _DEFAULT = IsaTable()
+    return _DEFAULT
