@@ -210,13 +210,7 @@ def count_over_sim_span(vehicle, client, t0, span_s, dt=0.01):
     n = int(round(span_s / dt))
     for k in range(n):
         vehicle.update(t0 + k * dt)
-        if k % 50 == 0:
-            for m in drain(client, 0.0):
-                counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
-        client_msgs = []
         while (m := client.recv_match(blocking=False)) is not None:
-            client_msgs.append(m)
-        for m in client_msgs:
             counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
     for m in drain(client, 0.1):
         counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
