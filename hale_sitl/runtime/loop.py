@@ -1,0 +1,281 @@
+"""Run loops: lockstep, real time and batch, around one :class:`Plant`.
+
+The loop knows the MAVLink side only through two duck-typed objects that the
+caller builds (this package does not import :mod:`hale_sitl.mavlink`, which
+sits above it):
+
+* ``hil`` -- a :class:`hale_sitl.mavlink.hil.HilLink` (``send_sensors``,
+  ``send_gps``, ``send_state``, ``send_elastic``, ``send_heartbeat_if_due``,
+  ``wait_for_actuators``, ``poll``, ``transport``);
+* ``gcs`` -- anything with ``update(time_s, timeout_s)``, e.g. the shared
+  :class:`hale_sitl.mavlink.vehicle.VehicleServices` when the plant is the
+  vehicle.
+
+One iteration k (simulation time t_k = k / sensor_rate):
+
+1. ``hil``: HEARTBEAT if due, HIL_SENSOR(t_k), HIL_GPS on GPS steps,
+   HIL_STATE_QUATERNION if the autopilot asked for it, the elastic state at
+   ``elastic_rate_hz``;
+2. the command: **lockstep** -- wait for the HIL_ACTUATOR_CONTROLS answering
+   HIL_SENSOR(t_k) (no wall-clock dependence of the simulation: a missing
+   answer is waited for, the sensor message re-sent every
+   ``lockstep_timeout_s``, and the run stops with :class:`LinkLostError`
+   after ``stall_timeout_s``); **real time** -- the newest command received
+   (trim until the first); **batch** -- ``controller(output)`` (default: hold
+   the trim);
+3. ``gcs.update`` at ``gcs_rate_hz`` of simulation time;
+4. real time only: wait until the wall-clock deadline t_wall0 + t_k / speed;
+   a step that starts more than ``late_tolerance_s`` after its deadline is
+   counted late (and run anyway: nothing is ever skipped);
+5. ``plant.step(command)``.
+
+Stopping: ``duration_s`` of simulation time, :meth:`RunLoop.stop` (e.g. from
+a SIGTERM handler, :func:`stop_on_signals`), Ctrl-C, or an exception
+(:class:`~hale_sitl.runtime.plant.DivergenceError`, :class:`LinkLostError`).
+The caller closes the plant's recorder and the tlog in a ``finally``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .plant import Plant, PlantOutput
+
+MODES = ("lockstep", "realtime", "batch")
+
+
+class LinkLostError(TimeoutError):
+    """Lockstep: no actuator answer within ``stall_timeout_s``, or no
+    autopilot connected within ``connect_timeout_s``."""
+
+
+@dataclass
+class LoopStats:
+    """What a run did (wall-clock figures are for information only)."""
+
+    steps: int = 0
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    late_steps: int = 0
+    lockstep_resends: int = 0
+    commands_used: int = 0
+    lateness_s: list = field(default_factory=list)
+    """Real time: lateness of every step start [s] (0 when on time)."""
+    stopped_by: str = ""
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else float("inf")
+
+    def lateness_percentiles_ms(self, q=(50, 99)) -> tuple:
+        if not self.lateness_s:
+            return tuple(float("nan") for _ in q)
+        return tuple(float(v) * 1e3 for v in np.percentile(self.lateness_s, q))
+
+
+class RunLoop:
+    """Drive a plant in one of :data:`MODES`.
+
+    Parameters
+    ----------
+    plant : Plant
+    mode : str
+        "lockstep", "realtime" or "batch".
+    hil : HilLink, optional
+        Required for lockstep; optional in real time (without it the plant
+        holds the trim, e.g. as a vehicle for a ground station).
+    gcs : object, optional
+        ``gcs.update(time_s, timeout_s)``.
+    controller : callable, optional
+        Batch: ``controller(output) -> command``.
+    speed_factor : float
+        Real time: simulated seconds per wall second.
+    lockstep_timeout_s, stall_timeout_s, connect_timeout_s : float
+        Lockstep waits [s] (wall clock): re-send interval, give-up time, and
+        the wait for the autopilot's first packet.
+    elastic_rate_hz, gcs_rate_hz : float
+        Rates of the elastic-state message and of the GCS service [Hz].
+    late_tolerance_s : float
+        Real time: lateness above which a step counts as late [s].
+    status : callable, optional
+        ``status(loop, output)`` about every ``status_period_s`` of wall time.
+    """
+
+    def __init__(self, plant: Plant, mode: str = "batch", *, hil=None, gcs=None, controller=None,
+                 speed_factor: float = 1.0, lockstep_timeout_s: float = 0.5, stall_timeout_s: float = 10.0,
+                 connect_timeout_s: float = 30.0, elastic_rate_hz: float = 50.0, gcs_rate_hz: float = 50.0,
+                 late_tolerance_s: float = 1e-3, status=None, status_period_s: float = 0.25) -> None:
+        if mode not in MODES:
+            raise ValueError(f"mode {mode!r}: expected one of {', '.join(MODES)}")
+        if mode == "lockstep" and hil is None:
+            raise ValueError("lockstep needs a HIL link (an autopilot to wait for)")
+        if not speed_factor > 0:
+            raise ValueError(f"speed factor must be > 0 (got {speed_factor})")
+        self.plant, self.mode, self.hil, self.gcs, self.controller = plant, mode, hil, gcs, controller
+        self.speed_factor = float(speed_factor)
+        self.lockstep_timeout_s, self.stall_timeout_s = lockstep_timeout_s, stall_timeout_s
+        self.connect_timeout_s = connect_timeout_s
+        sr = plant.config.sensor_rate_hz
+        self.elastic_every = max(1, int(round(sr / elastic_rate_hz))) if elastic_rate_hz > 0 else 0
+        self.gcs_every = max(1, int(round(sr / gcs_rate_hz)))
+        self.late_tolerance_s = late_tolerance_s
+        self.status, self.status_period_s = status, status_period_s
+        self.stats = LoopStats()
+        self.command = plant.trim_command
+        """Command applied in the current step (normalised, 7)."""
+        self._stop = False
+        self._rebase = False
+
+    # ------------------------------------------------------------ control
+    def stop(self, reason: str = "stop requested") -> None:
+        """Ask the loop to end after the current step (signal-safe)."""
+        self._stop = True
+        self.stats.stopped_by = reason
+
+    def set_speed_factor(self, factor: float) -> None:
+        if not factor > 0:
+            raise ValueError("speed factor must be > 0")
+        self.speed_factor = float(factor)
+        self._rebase = True
+
+    def parameter_specs(self) -> list[dict]:
+        """The loop's parameters (same form as :meth:`Plant.parameter_specs`)."""
+        return [dict(name="SIM_SPEEDUP", default=self.speed_factor, min=0.01, max=100.0, is_int=False,
+                     description="Real-time mode: simulated seconds per wall second", apply=self.set_speed_factor)]
+
+    # ------------------------------------------------------------ the loop
+    def _wait_for_autopilot(self) -> None:
+        hil = self.hil
+        deadline = time.monotonic() + self.connect_timeout_s
+        wait_client = getattr(hil.transport, "wait_for_client", None)
+        while not hil.transport.peers:
+            if self._stop:
+                return
+            if time.monotonic() > deadline:
+                raise LinkLostError(f"no autopilot connected to the HIL link within {self.connect_timeout_s} s")
+            if wait_client is not None:
+                wait_client(0.05)
+            hil.poll(0.05)
+
+    def _send(self, out: PlantOutput) -> int:
+        hil, t = self.hil, out.time_s
+        t_us = hil.send_sensors(t, out.imu)
+        if out.gps is not None:
+            hil.send_gps(t, out.gps)
+        hil.send_state(t, out.truth)
+        if self.elastic_every and out.step % self.elastic_every == 0:
+            hil.send_elastic(t, out.elastic)
+        return t_us
+
+    def _lockstep_command(self, out: PlantOutput, t_us: int):
+        start = time.monotonic()
+        for _ in range(1_000_000):
+            cmd = self.hil.wait_for_actuators(t_us, timeout_s=self.lockstep_timeout_s)
+            if cmd is not None:
+                return cmd.controls
+            if self._stop:
+                return None
+            if time.monotonic() - start > self.stall_timeout_s:
+                raise LinkLostError(f"lockstep: no HIL_ACTUATOR_CONTROLS answering t = {out.time_s:.3f} s "
+                                    f"within {self.stall_timeout_s} s")
+            self.stats.lockstep_resends += 1
+            t_us = self._send(out)
+        raise LinkLostError("lockstep: wait loop exhausted")
+
+    def run(self, duration_s: float) -> LoopStats:
+        """Run for ``duration_s`` [s] of simulation time (or until stopped)."""
+        plant, st = self.plant, self.stats
+        dt = plant.dt
+        n = int(round(duration_s / dt))
+        if self.mode == "lockstep":
+            self._wait_for_autopilot()
+        wall0 = time.monotonic()
+        anchor_wall, anchor_k = wall0, 0
+        next_status = wall0
+        k0 = plant.step_index
+        try:
+            for i in range(n):
+                if self._stop:
+                    break
+                out = plant.output
+                k = plant.step_index
+                if self.mode == "realtime":
+                    if self._rebase:
+                        anchor_wall, anchor_k, self._rebase = time.monotonic(), i, False
+                    deadline = anchor_wall + (i - anchor_k) * dt / self.speed_factor
+                    self._wait_until(deadline)
+                    late = time.monotonic() - deadline
+                    st.lateness_s.append(max(late, 0.0))
+                    if late > self.late_tolerance_s:
+                        st.late_steps += 1
+                command = self._command(out)
+                if command is not None:
+                    self.command = command
+                    st.commands_used += 1
+                elif self._stop:
+                    break
+                if self.gcs is not None and k % self.gcs_every == 0:
+                    self.gcs.update(out.time_s, 0.0)
+                plant.step(self.command)
+                st.steps += 1
+                if self.status is not None and time.monotonic() >= next_status:
+                    next_status = time.monotonic() + self.status_period_s
+                    st.wall_time_s = time.monotonic() - wall0
+                    st.sim_time_s = (plant.step_index - k0) * dt
+                    self.status(self, plant.output)
+            else:
+                st.stopped_by = st.stopped_by or "duration reached"
+        except KeyboardInterrupt:
+            st.stopped_by = "interrupted"
+            raise
+        finally:
+            st.wall_time_s = time.monotonic() - wall0
+            st.sim_time_s = (plant.step_index - k0) * dt
+        return st
+
+    def _command(self, out: PlantOutput):
+        if self.mode == "batch":
+            if self.hil is not None:
+                self._send(out)
+                self.hil.poll(0.0)
+            return self.controller(out) if self.controller is not None else None
+        if self.hil is None:
+            return None
+        t_us = self._send(out)
+        if self.mode == "lockstep":
+            return self._lockstep_command(out, t_us)
+        cmd = self.hil.poll(0.0)
+        return None if cmd is None else cmd.controls
+
+    def _wait_until(self, deadline: float) -> None:
+        for _ in range(100000):
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return
+            if self.hil is not None:
+                self.hil.poll(remaining)  # handles packets while waiting
+            else:
+                time.sleep(remaining)
+
+
+@contextlib.contextmanager
+def stop_on_signals(loop: RunLoop, signals=(signal.SIGTERM,)):
+    """Within the block, the given signals make ``loop`` stop cleanly after
+    the current step (so the caller's ``finally`` closes the logs)."""
+    previous = {}
+
+    def handler(signum, frame):
+        loop.stop(f"signal {signal.Signals(signum).name}")
+
+    for s in signals:
+        previous[s] = signal.signal(s, handler)
+    try:
+        yield loop
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
