@@ -291,6 +291,9 @@ def find_flutter(problem: FlutterProblem, v_start: float = 10.0, coarse_step: fl
             continue
         if first_rigid is None and np.isfinite(ev.rigid_max_real) and ev.rigid_max_real > 0:
             first_rigid = V
+        if last_ok is None and ev.g > 0.0:
+            return ModelSearch(None, v_start, V, f"an elastic mode is already unstable at the lowest trimmed speed "
+                               f"{V:.1f} m/s (flutter speed at or below it)", n_eval, first_rigid, rejected)
         if prev is not None and prev.g <= 0.0 < ev.g:
             lo, hi = prev, ev
             while hi.speed_m_s - lo.speed_m_s > tol:
@@ -315,6 +318,8 @@ def find_flutter(problem: FlutterProblem, v_start: float = 10.0, coarse_step: fl
             return ModelSearch(res, v_start, hi.speed_m_s, "flutter", n_eval, first_rigid, rejected)
         prev, w_prev, last_ok = ev, ev.w, ev
         V += coarse_step
+    if last_ok is None:
+        stopped = f"no usable trim between {v_start:.1f} and {v_max:.1f} m/s"
     return ModelSearch(None, v_start, last_ok.speed_m_s if last_ok else v_start, stopped, n_eval, first_rigid,
                        rejected)
 
