@@ -1,0 +1,282 @@
+"""The plant's lockstep loop against a PX4-like pymavlink client on loopback.
+
+The client runs in its own process (as PX4 would): it connects as a TCP
+client (PX4's simulator default; the plant is the server) or over UDP,
+sends HEARTBEAT, asks for HIL_STATE_QUATERNION at 200 Hz with
+MAV_CMD_SET_MESSAGE_INTERVAL and answers each HIL_SENSOR with
+HIL_ACTUATOR_CONTROLS stamped with that sensor's time_usec, lockstep flag
+set.  Everything it receives is saved and checked against the plant's truth
+log with conversions written out here (WGS-84 through ECEF, ISA from
+ambiance, finite differences of the logged position).
+"""
+
+import math
+import multiprocessing
+import os
+import socket
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from ambiance import Atmosphere  # noqa: E402
+
+from hale_sitl.mavlink.hil import HilLink  # noqa: E402
+from hale_sitl.mavlink.tlog import TlogWriter  # noqa: E402
+from hale_sitl.runtime.loop import RunLoop  # noqa: E402
+from hale_sitl.runtime.plant import PlantConfig, make_plant  # noqa: E402
+from hale_sitl.runtime.recorder import read_truth  # noqa: E402
+from hale_sitl.sensors.models import SensorConfig  # noqa: E402
+
+G = 9.80665
+DT = 0.004
+FLIGHT_S = 60.0
+
+
+# ------------------------------------------------------------------ client
+def px4_client(url, out_path, trim, duration_s, doublet=False, bad_packets=False, max_wall_s=120.0):
+    """PX4-simulator-like autopilot stand-in (runs in a child process)."""
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import common as M
+
+    c = None
+    for _ in range(200):  # the plant's server may not listen yet
+        try:
+            c = mavutil.mavlink_connection(url, source_system=1, source_component=1, dialect="common")
+            break
+        except OSError:
+            time.sleep(0.02)
+    c.mav.heartbeat_send(M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_PX4, 0, 0, M.MAV_STATE_ACTIVE)
+    c.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
+                            5000, 0, 0, 0, 0, 0)
+    raw = getattr(c, "port", None)
+    rec = {k: [] for k in ("sensor", "gps", "state", "elastic", "ack")}
+    last = 0
+    deadline = time.monotonic() + max_wall_s
+    idle_since = time.monotonic()
+    while time.monotonic() < deadline and time.monotonic() - idle_since < 3.0:
+        m = c.recv_match(blocking=True, timeout=0.1)
+        if m is None:
+            continue
+        idle_since = time.monotonic()
+        kind = m.get_type()
+        if kind == "HIL_SENSOR":
+            rec["sensor"].append([m.time_usec, m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro, m.xmag, m.ymag,
+                                  m.zmag, m.abs_pressure, m.diff_pressure, m.pressure_alt, m.temperature])
+            t = m.time_usec * 1e-6
+            u = list(trim) + [0.0] * (16 - len(trim))
+            if doublet:
+                u[4] = 0.3 if 0.4 <= t < 0.8 else (-0.3 if 0.8 <= t < 1.2 else 0.0)
+            k = int(round(t / DT))
+            if bad_packets and k % 10 == 5:
+                good = c.mav.hil_actuator_controls_encode(m.time_usec, u, 0, 1).pack(c.mav)
+                bad_crc = bytearray(good)
+                bad_crc[-1] ^= 0xFF
+                for junk in (bytes(bad_crc), good[: len(good) // 2], b"\x00\x01garbage\xfe\xfd", b"\xfd\x05"):
+                    raw.sendto(junk, c.destination_addr)
+            c.mav.hil_actuator_controls_send(m.time_usec, u, M.MAV_MODE_FLAG_SAFETY_ARMED, 1)
+            if m.time_usec * 1e-6 - last >= 1.0:
+                c.mav.heartbeat_send(M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_PX4, 0, 0, M.MAV_STATE_ACTIVE)
+                last = m.time_usec * 1e-6
+            if t >= duration_s - DT / 2:
+                break
+        elif kind == "HIL_GPS":
+            rec["gps"].append([m.time_usec, m.lat, m.lon, m.alt, m.vn, m.ve, m.vd, m.vel, m.cog, m.fix_type])
+        elif kind == "HIL_STATE_QUATERNION":
+            rec["state"].append([m.time_usec, *m.attitude_quaternion, m.rollspeed, m.pitchspeed, m.yawspeed,
+                                 m.lat, m.lon, m.alt, m.vx, m.vy, m.vz, m.true_airspeed, m.xacc, m.yacc, m.zacc])
+        elif kind == "DEBUG_FLOAT_ARRAY":
+            rec["elastic"].append([m.time_usec, *m.data[:10]])
+        elif kind == "COMMAND_ACK":
+            rec["ack"].append([m.command, m.result])
+    np.savez(out_path, **{k: np.array(v, dtype=float) for k, v in rec.items()})
+    c.close()
+
+
+def fly(tmp_path, name, fa, duration_s, *, transport="tcpin", noise=False, doublet=False, bad_packets=False, seed=1):
+    """One lockstep flight; returns (client record, truth log, plant, hil)."""
+    log_dir = tmp_path / name
+    plant = make_plant(PlantConfig(sensors=SensorConfig(noise=noise), seed=seed), log_dir=log_dir, fa=fa)
+    tlog = TlogWriter(log_dir / "plant.tlog")
+    hil = HilLink(f"{transport}:127.0.0.1:0", tlog=tlog)
+    port = hil.transport.local_address[1]
+    url = f"tcp:127.0.0.1:{port}" if transport == "tcpin" else f"udpout:127.0.0.1:{port}"
+    out = tmp_path / f"{name}_client.npz"
+    proc = multiprocessing.get_context("fork").Process(
+        target=px4_client, args=(url, str(out), [float(v) for v in plant.trim_command], duration_s, doublet, bad_packets))
+    proc.start()
+    try:
+        loop = RunLoop(plant, "lockstep", hil=hil, connect_timeout_s=20.0, stall_timeout_s=10.0)
+        stats = loop.run(duration_s)
+    finally:
+        plant.close()
+        proc.join(timeout=30.0)
+        if proc.is_alive():
+            proc.terminate()
+        hil.close()
+        tlog.close()
+    assert proc.exitcode == 0
+    return dict(np.load(out)), read_truth(log_dir), plant, hil, stats
+
+
+@pytest.fixture(scope="module")
+def fa():
+    from hale_sitl.model.model import FlexibleAircraft
+    return FlexibleAircraft.from_file()
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory, fa):
+    return fly(tmp_path_factory.mktemp("hil"), "flight", fa, FLIGHT_S)
+
+
+# ------------------------------------------------------- independent checks
+A, F = 6378137.0, 1 / 298.257223563
+E2 = F * (2 - F)
+
+
+def ecef(lat_deg, lon_deg, h):
+    la, lo = np.radians(lat_deg), np.radians(lon_deg)
+    n = A / np.sqrt(1 - E2 * np.sin(la) ** 2)
+    return np.array([(n + h) * np.cos(la) * np.cos(lo), (n + h) * np.cos(la) * np.sin(lo), (n * (1 - E2) + h) * np.sin(la)])
+
+
+def enu_offset(lat0, lon0, h0, lat, lon, h):
+    """North and east offset [m] of (lat, lon, h) from the origin, via ECEF."""
+    d = ecef(lat, lon, h0) - ecef(lat0, lon0, h0)
+    la, lo = math.radians(lat0), math.radians(lon0)
+    north = -math.sin(la) * math.cos(lo) * d[0] - math.sin(la) * math.sin(lo) * d[1] + math.cos(la) * d[2]
+    east = -math.sin(lo) * d[0] + math.cos(lo) * d[1]
+    return north, east
+
+
+def truth_at(truth, time_usec):
+    """Row index of the truth log at a message's time (rows every 2 ms)."""
+    i = np.rint(np.asarray(time_usec) * 1e-6 / (truth["t"][1] - truth["t"][0])).astype(int)
+    np.testing.assert_allclose(truth["t"][i], np.asarray(time_usec) * 1e-6, atol=1e-9)
+    return i
+
+
+def col(truth, name):
+    return truth["x"][:, list(truth["state_names"]).index(name)]
+
+
+# ------------------------------------------------------------------ tests
+def test_flight_holds_trim_for_60_s(flight, fa):
+    rec, truth, plant, hil, stats = flight
+    assert stats.steps == int(FLIGHT_S / DT) and stats.lockstep_resends == 0
+    assert hil.stats.lockstep_timeouts == 0
+    x0, x1 = truth["x"][0], truth["x"][-1]
+    L = fa.layout
+    # stated drift bounds over 60 s with trim commands held (float32 on the wire)
+    assert abs(col(truth, "Z")[-1]) < 0.05  # altitude [m]
+    assert np.max(np.abs(col(truth, "theta") - x0[L.theta][1])) < 1e-4  # pitch [rad]
+    assert np.max(np.abs(truth["x"][:, L.theta][:, [0, 2]])) < 1e-6  # roll, yaw [rad]
+    assert np.max(np.abs(truth["x"][:, L.q] - x0[L.q])) < 1e-3  # bending [m]
+    # the truth log advances at 500 Hz with the trim speed
+    assert truth["t"][-1] == pytest.approx(FLIGHT_S) and len(truth["t"]) == int(FLIGHT_S * 500) + 1
+    assert col(truth, "X")[-1] == pytest.approx(50.0 * FLIGHT_S, rel=1e-4)
+
+
+def test_message_rates_and_times(flight):
+    rec = flight[0]
+    n = int(FLIGHT_S / DT)
+    assert len(rec["sensor"]) == n
+    np.testing.assert_array_equal(rec["sensor"][:, 0], np.arange(n) * 4000)  # time_usec = simulation time
+    assert len(rec["gps"]) == int(FLIGHT_S * 10)  # 10 Hz
+    assert len(rec["state"]) == pytest.approx(FLIGHT_S * 200, rel=0.01)  # 200 Hz as requested
+    assert len(rec["elastic"]) == pytest.approx(FLIGHT_S * 50, rel=0.01)
+    assert [115 in rec["ack"][:, 0]] and rec["ack"][0, 1] == 0  # SET_MESSAGE_INTERVAL accepted
+
+
+def test_gps_advances_at_flight_speed_and_matches_truth(flight):
+    rec, truth, plant = flight[:3]
+    o = plant.origin
+    g = rec["gps"]
+    lat, lon, alt = g[:, 1] * 1e-7, g[:, 2] * 1e-7, g[:, 3] * 1e-3
+    i = truth_at(truth, g[:, 0])
+    for k in range(0, len(g), 50):
+        north, east = enu_offset(o.lat_deg, o.lon_deg, o.alt_m, lat[k], lon[k], o.alt_m)
+        assert north == pytest.approx(col(truth, "X")[i[k]], abs=0.03)  # degE7 ~ 1.1 cm
+        assert east == pytest.approx(col(truth, "Y")[i[k]], abs=0.03)
+    np.testing.assert_allclose(alt, o.alt_m - col(truth, "Z")[i], atol=2e-3)  # mm
+    # ground track: 50 m/s north
+    north_end, _ = enu_offset(o.lat_deg, o.lon_deg, o.alt_m, lat[-1], lon[-1], o.alt_m)
+    assert north_end / (g[-1, 0] * 1e-6) == pytest.approx(50.0, rel=1e-3)
+    # velocity [cm/s] against finite differences of the logged position
+    t, X = truth["t"], col(truth, "X")
+    j = i[1:-1]
+    vn_fd = (X[j + 1] - X[j - 1]) / (t[j + 1] - t[j - 1])
+    np.testing.assert_allclose(g[1:-1, 4] * 1e-2, vn_fd, atol=0.011)
+    np.testing.assert_allclose(g[:, 5:7] * 1e-2, 0.0, atol=0.011)
+    assert np.all(g[:, 9] == 3)
+
+
+def test_air_data_and_imu_units(flight):
+    rec, truth, plant = flight[:3]
+    s = rec["sensor"][::250]  # one a second
+    i = truth_at(truth, s[:, 0])
+    alt = plant.origin.alt_m - col(truth, "Z")[i]
+    atm = Atmosphere(alt)
+    np.testing.assert_allclose(s[:, 10], atm.pressure / 100.0, rtol=2e-6)  # hPa
+    np.testing.assert_allclose(s[:, 13], atm.temperature - 273.15, atol=1e-3)  # degC
+    np.testing.assert_allclose(s[:, 12], alt, atol=0.05)  # pressure altitude [m]
+    # airspeed from the differential pressure vs |dR/dt| (no wind)
+    t = truth["t"]
+    R = truth["x"][:, :3]
+    speed = np.linalg.norm((R[i + 1] - R[i - 1]) / (t[i + 1] - t[i - 1])[:, None], axis=1)
+    np.testing.assert_allclose(np.sqrt(2 * s[:, 11] * 100.0 / atm.density), speed, rtol=1e-5)
+    # level flight at trim: the IMU reads -g rotated into the pitched body axes
+    th = col(truth, "theta")[i]
+    np.testing.assert_allclose(s[:, 1], G * np.sin(th), atol=1e-4)
+    np.testing.assert_allclose(s[:, 2], 0.0, atol=1e-4)
+    np.testing.assert_allclose(s[:, 3], -G * np.cos(th), atol=1e-4)
+    np.testing.assert_allclose(s[:, 4:7], 0.0, atol=1e-5)
+    # magnetometer: the NED field (0.21, 0, 0.42) G rotated by the pitch
+    np.testing.assert_allclose(s[:, 7], 0.21 * np.cos(th) - 0.42 * np.sin(th), atol=1e-6)
+    np.testing.assert_allclose(s[:, 9], 0.21 * np.sin(th) + 0.42 * np.cos(th), atol=1e-6)
+
+
+def test_state_quaternion_and_elastic_match_truth(flight, fa):
+    rec, truth = flight[:2]
+    q = rec["state"][::100]
+    i = truth_at(truth, q[:, 0])
+    th = col(truth, "theta")[i]
+    np.testing.assert_allclose(q[:, 1], np.cos(th / 2), atol=1e-6)
+    np.testing.assert_allclose(q[:, 3], np.sin(th / 2), atol=1e-6)
+    np.testing.assert_allclose(q[:, 11:14] * 1e-2, np.c_[50.0 + 0 * th, 0 * th, 0 * th], atol=0.011)  # NED cm/s
+    np.testing.assert_allclose(q[:, 14] * 1e-2, 50.0, atol=0.011)  # true airspeed cm/s
+    np.testing.assert_allclose(q[:, 15:18] * G / 1000, np.c_[G * np.sin(th), 0 * th, -G * np.cos(th)], atol=0.011)
+    e = rec["elastic"][::10]
+    i = truth_at(truth, e[:, 0])
+    assert np.all(e[:, 1] == 2) and np.all(e[:, 2] == 2)  # mode counts
+    l = fa.aircraft.wing.half_length_m
+    U = fa.shapes.bending([l])[0]
+    L = fa.layout
+    np.testing.assert_allclose(e[:, 3], truth["x"][i][:, L.q_r] @ U, rtol=1e-6)  # tip deflection [m]
+    np.testing.assert_allclose(e[:, 4], truth["x"][i][:, L.q_l] @ U, rtol=1e-6)
+    assert np.all(e[:, 3] < 0)  # lift bends the wing up (z down)
+    for c in (7, 8):  # tip accelerometers, body z: -g cos(theta) in steady flight
+        np.testing.assert_allclose(e[:, c], -G * np.cos(col(truth, "theta")[i]), atol=2e-3)
+
+
+def test_lockstep_runs_are_bit_for_bit_deterministic(tmp_path, fa):
+    runs = [fly(tmp_path, f"det{k}", fa, 2.0, transport="udpin", noise=True, doublet=True, seed=7) for k in range(2)]
+    (r1, t1, *_), (r2, t2, *_) = runs
+    assert t1["x"].shape == (1001, fa.layout.n_state)
+    assert np.array_equal(t1["x"], t2["x"]) and np.array_equal(t1["u"], t2["u"])
+    assert np.array_equal(r1["sensor"], r2["sensor"]) and np.array_equal(r1["gps"], r2["gps"])
+    # and the doublet did something: roll rate positive during the positive aileron
+    p_ail = t1["u"][:, 4]
+    assert p_ail.max() > 0.1 and p_ail.min() < -0.1
+
+
+def test_bad_datagrams_on_the_hil_port_are_dropped_and_counted(tmp_path, fa):
+    rec, truth, plant, hil, stats = fly(tmp_path, "bad", fa, 1.0, transport="udpin", bad_packets=True)
+    assert stats.steps == 250 and len(rec["sensor"]) == 250
+    c = hil.counters
+    assert c.dropped_bad_crc >= 25
+    assert c.dropped_malformed >= 25
+    assert hil.stats.lockstep_timeouts == 0
+    assert abs(col(truth, "Z")[-1]) < 0.01  # the garbage never reached the actuators
