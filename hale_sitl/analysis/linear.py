@@ -16,34 +16,8 @@ import numpy as np
 from ..model import dynamics
 from ..model.layout import INPUT_NAMES, QUASI_RIGID_STATE_NAMES, restrained_state_names
 from ..model.model import FlexibleAircraft
+from .derivatives import jacobian_central, jacobian_complex_step  # noqa: F401 (re-exported)
 from .trim import Trim
-
-COMPLEX_STEP = 1e-30
-
-
-def jacobian_complex_step(f, x0: np.ndarray) -> np.ndarray:
-    """df/dx at x0 by the complex step."""
-    x0 = np.asarray(x0, dtype=float)
-    cols = []
-    for k in range(x0.size):
-        xc = x0.astype(complex)
-        xc[k] += 1j * COMPLEX_STEP
-        cols.append(np.imag(f(xc)) / COMPLEX_STEP)
-    return np.column_stack(cols)
-
-
-def jacobian_central(f, x0: np.ndarray, scale: np.ndarray, rel: float = 1e-5) -> np.ndarray:
-    """df/dx at x0 by central differences, step rel*max(|x_k|, scale_k) per variable."""
-    x0 = np.asarray(x0, dtype=float)
-    cols = []
-    for k in range(x0.size):
-        h = rel * max(abs(x0[k]), scale[k])
-        xp, xm = x0.copy(), x0.copy()
-        xp[k] += h
-        xm[k] -= h
-        cols.append((f(xp) - f(xm)) / (2 * h))
-    return np.column_stack(cols)
-
 
 @dataclass(frozen=True)
 class LinearModel:

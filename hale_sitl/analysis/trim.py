@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
+from .derivatives import jacobian_complex_step
+
 from ..model import dynamics
 from ..model.layout import AILERON, ELEVATOR, N_INPUTS, QR_OMEGA, QR_THETA, QR_V, RUDDER, THRUST
 from ..model.model import FlexibleAircraft
@@ -48,8 +50,8 @@ class Trim:
         return np.concatenate([np.zeros(3), [0.0, th, 0.0], v, np.zeros(3)])
 
 
-def _inputs(thrust: float, elevator: float) -> np.ndarray:
-    u = np.zeros(N_INPUTS)
+def _inputs(thrust, elevator) -> np.ndarray:
+    u = np.zeros(N_INPUTS, dtype=np.result_type(thrust, elevator, 1.0))
     u[THRUST] = thrust
     u[ELEVATOR] = elevator
     u[AILERON] = u[RUDDER] = 0.0
@@ -120,29 +122,47 @@ def trim_complete(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray,
 
     def state(w):
         th = w[0]
-        pos = np.zeros(L.n_velocity)
+        dt = np.result_type(w, 1.0)
+        pos = np.zeros(L.n_velocity, dtype=dt)
         pos[L.theta] = [0.0, th, 0.0]
         pos[L.V_elastic] = w[3:]
-        V = np.zeros(L.n_velocity)
+        V = np.zeros(L.n_velocity, dtype=dt)
         V[L.V_v] = speed_m_s * np.array([np.cos(th), 0.0, np.sin(th)])
-        return fa.state_from_velocities(pos, V)
+        return np.concatenate([pos, dynamics.momenta(pos, V, mt)])
 
     def rates(w):
         return dynamics.rhs(0.0, state(w), _inputs(w[1], w[2]), env, mt)[L.momenta]
 
-    rscale = np.concatenate([[weight, weight, weight], [weight, weight, weight], kdiag * 0.01])
+    rows = np.r_[0, 2, 4, 6:L.n_velocity]  # x-force, z-force, pitch moment, all elastic equations
+    rscale = np.concatenate([[weight, weight, weight], kdiag * 0.01])
 
     def resid(w):
-        r = rates(w) / rscale
-        return np.concatenate([r[[0, 2, 4]], r[6:]])
+        return rates(w)[rows] / rscale
 
-    w0 = np.concatenate([[guess.pitch_rad, guess.thrust_per_engine_N, guess.elevator_hat], np.zeros(ne)])
-    w0[3:] = np.linalg.solve(np.block([[mt.K_b, np.zeros((mt.nb2, mt.nt2))], [np.zeros((mt.nt2, mt.nb2)), mt.K_t]]),
-                             rates(w0)[6:])  # static deflection under the rigid trim loads
-    sol = least_squares(resid, w0, x_scale=np.concatenate([[0.05, 50.0, 0.1], 0.01 * np.ones(ne)]),
-                        xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=400)
-    _check(sol, weight, "complete", speed_m_s)
-    w = sol.x
+    w = np.concatenate([[guess.pitch_rad, guess.thrust_per_engine_N, guess.elevator_hat], np.zeros(ne)])
+    Ke = np.block([[mt.K_b, np.zeros((mt.nb2, mt.nt2))], [np.zeros((mt.nt2, mt.nb2)), mt.K_t]])
+    w[3:] = np.linalg.solve(Ke, rates(w)[6:])  # static deflection under the rigid trim loads
+    # Newton's method with exact (complex-step) Jacobians and a backtracking line search
+    r = resid(w)
+    for _ in range(50):
+        if np.max(np.abs(r)) < 1e-12:
+            break
+        J = jacobian_complex_step(resid, w)
+        try:
+            dw = np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError as exc:
+            raise TrimError(f"complete trim at {speed_m_s} m/s: singular trim Jacobian") from exc
+        step = 1.0
+        while step > 1e-4:
+            r_new = resid(w + step * dw)
+            if np.all(np.isfinite(r_new)) and np.linalg.norm(r_new) < np.linalg.norm(r):
+                break
+            step /= 2
+        else:
+            break
+        w, r = w + step * dw, r_new
+    if not np.all(np.isfinite(w)):
+        raise TrimError(f"complete trim at {speed_m_s} m/s diverged")
     x0 = state(w)
     u0 = _inputs(w[1], w[2])
     res = float(np.max(np.abs(rates(w))))

@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .aircraft import Aircraft
+from .aircraft import Aircraft, AircraftError
 from .layout import StateLayout
 from .shapes import ModeShapes
 
@@ -218,6 +218,16 @@ def _mass_polynomial(ac, shapes, layout, pts):
     return M0, M1.reshape(nq, nV * nV), M2.reshape(nq * nq, nV * nV)
 
 
+def _check_mass_matrix(ac: Aircraft, M0: np.ndarray, layout: StateLayout):
+    """Every mode must carry kinetic energy, or V = M^-1 p is meaningless."""
+    lam = np.linalg.eigvalsh(M0)
+    if lam[0] <= 1e-9 * lam[-1]:
+        raise AircraftError(
+            f"{ac.source}: the mass matrix is singular (condition {lam[-1] / max(lam[0], 1e-300):.3g}) for "
+            f"{layout.nb} bending and {layout.nt} torsion modes: wing.stations.mass_kg_m or "
+            f"wing.stations.torsional_inertia_kg_m is too small for the modes to have inertia")
+
+
 # ------------------------------------------------------------ loaded points
 def _strips(ac: Aircraft, shapes: ModeShapes, layout: StateLayout):
     """Quarter-chord strip points of both half-wings and both stabilisers."""
@@ -285,6 +295,7 @@ def build_tensors(ac: Aircraft, layout: StateLayout) -> ModelTensors:
     c = ac.wing.stiffness_damping_s
     pts = mass_points(ac)
     M0, M1, M2 = _mass_polynomial(ac, shapes, layout, pts)
+    _check_mass_matrix(ac, M0, layout)
 
     # gravity, Eq. (22): sums over the point masses
     Cs = {RIGHT: ac.C_r, LEFT: ac.C_l, BODY: np.eye(3)}
