@@ -38,6 +38,8 @@ The caller closes the plant's recorder and the tlog in a ``finally``.
 from __future__ import annotations
 
 import contextlib
+import itertools
+import math
 import signal
 import time
 from dataclasses import dataclass, field
@@ -191,7 +193,7 @@ class RunLoop:
         """Run for ``duration_s`` [s] of simulation time (or until stopped)."""
         plant, st = self.plant, self.stats
         dt = plant.dt
-        n = int(round(duration_s / dt))
+        n = int(round(duration_s / dt)) if math.isfinite(duration_s) else None
         if self.mode == "lockstep":
             self._wait_for_autopilot()
         wall0 = time.monotonic()
@@ -199,7 +201,10 @@ class RunLoop:
         next_status = wall0
         k0 = plant.step_index
         try:
-            for i in range(n):
+            for i in itertools.count():
+                if n is not None and i >= n:
+                    st.stopped_by = st.stopped_by or "duration reached"
+                    break
                 if self._stop:
                     break
                 out = plant.output
@@ -228,8 +233,6 @@ class RunLoop:
                     st.wall_time_s = time.monotonic() - wall0
                     st.sim_time_s = (plant.step_index - k0) * dt
                     self.status(self, plant.output)
-            else:
-                st.stopped_by = st.stopped_by or "duration reached"
         except KeyboardInterrupt:
             st.stopped_by = "interrupted"
             raise

@@ -188,6 +188,7 @@ class Plant:
                                    config.sensors, self.isa)
         self.recorder = recorder
         self.counters = PlantCounters()
+        self._diverged_in_kernel = ""
         self.dt = 1.0 / config.sensor_rate_hz
         self.h = self.dt / config.substeps
         self.gps_every = int(round(config.sensor_rate_hz / config.gps_rate_hz))
@@ -276,7 +277,12 @@ class Plant:
         n = self.config.substeps
         for i in range(n):
             u = act.advance(self.h)
-            x = self._rk4(t, x, u, self.h)
+            try:
+                x = self._rk4(t, x, u, self.h)
+            except (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError) as e:
+                # the compiled solve refuses non-finite or singular matrices
+                x = np.full_like(x, np.nan)
+                self._diverged_in_kernel = f"{type(e).__name__}: {e}"
             self.counters.physics_steps += 1
             t = (self.step_index * n + i + 1) * self.h  # no accumulated round-off
             if self.recorder is not None:
@@ -302,6 +308,8 @@ class Plant:
     def _check(self) -> None:
         x, t, L = self.x, self.time_s, self.layout
         if not np.all(np.isfinite(x)):
+            if self._diverged_in_kernel:
+                raise DivergenceError(t, "state", f"is not finite (kernel: {self._diverged_in_kernel})")
             bad = [L.state_names[i] for i in np.flatnonzero(~np.isfinite(x))]
             raise DivergenceError(t, "state", f"is not finite ({', '.join(bad[:6])})")
         tips = self.fa.tip_values(x)

@@ -1,0 +1,110 @@
+"""Sensor models: trim readings against physics, seeding, geodesy, ISA."""
+
+import math
+
+import numpy as np
+import pytest
+from ambiance import Atmosphere
+
+from hale_sitl.model.model import FlexibleAircraft
+from hale_sitl.runtime.plant import PlantConfig, make_plant
+from hale_sitl.sensors.airdata import IsaTable
+from hale_sitl.sensors.geodesy import GeodeticOrigin
+from hale_sitl.sensors.models import Kinematics, SensorConfig, specific_force
+
+G = 9.80665
+
+
+@pytest.fixture(scope="module")
+def fa():
+    return FlexibleAircraft.from_file()
+
+
+def test_noise_off_imu_at_trim_reads_gravity_rotated_by_pitch(fa):
+    plant = make_plant(PlantConfig(sensors=SensorConfig(noise=False)), fa=fa)
+    out = plant.step()
+    th = plant.trim.pitch_rad
+    np.testing.assert_allclose(out.imu.accel_b_m_s2, [G * math.sin(th), 0.0, -G * math.cos(th)], atol=1e-9)
+    np.testing.assert_allclose(out.imu.gyro_b_rad_s, 0.0, atol=1e-12)
+    np.testing.assert_allclose(out.imu.mag_b_gauss, [0.21 * math.cos(th) - 0.42 * math.sin(th), 0.0,
+                                                     0.21 * math.sin(th) + 0.42 * math.cos(th)], atol=1e-12)
+    atm = Atmosphere(18000.0)
+    assert out.imu.abs_pressure_pa == pytest.approx(atm.pressure[0], rel=1e-6)
+    assert out.imu.temperature_c == pytest.approx(atm.temperature[0] - 273.15, abs=1e-6)
+    assert out.imu.diff_pressure_pa == pytest.approx(0.5 * atm.density[0] * 50.0**2, rel=1e-6)
+    assert out.imu.pressure_alt_m == pytest.approx(18000.0, abs=0.01)
+    assert out.truth.airspeed_indicated_m_s == pytest.approx(50.0 * math.sqrt(atm.density[0] / 1.225), rel=1e-6)
+
+
+def test_same_seed_same_samples_different_seed_different(fa):
+    def readings(seed):
+        plant = make_plant(PlantConfig(seed=seed), fa=fa)
+        out = [plant.step() for _ in range(30)]
+        return np.array([np.r_[o.imu.accel_b_m_s2, o.imu.gyro_b_rad_s, o.imu.mag_b_gauss, o.imu.abs_pressure_pa,
+                               o.imu.diff_pressure_pa, o.elastic.tip_accel_z_r_m_s2] for o in out])
+
+    a, b, c = readings(5), readings(5), readings(6)
+    assert np.array_equal(a, b)
+    assert not np.any(a == c)
+    # a seeded generator passed in gives the same as the seed in the config
+    plant = make_plant(PlantConfig(seed=99), fa=fa, rng=np.random.default_rng(5))
+    assert np.array_equal(plant.step().imu.accel_b_m_s2, a[0, :3])
+
+
+def test_noise_statistics_match_the_documented_figures(fa):
+    plant = make_plant(PlantConfig(seed=11), fa=fa)
+    f = plant.config.sensors.figures
+    acc = np.array([plant.step().imu.accel_b_m_s2 for _ in range(1500)])
+    th = plant.trim.pitch_rad
+    err = acc - [G * math.sin(th), 0.0, -G * math.cos(th)]
+    np.testing.assert_allclose(err.std(axis=0), f.accel_white, rtol=0.1)
+    np.testing.assert_allclose(err.mean(axis=0), plant.sensors.accel.bias, atol=4 * f.accel_white / math.sqrt(1500))
+
+
+def test_rotating_frame_terms_of_the_accelerometer():
+    # spinning about z at 2 rad/s, sensor 0.5 m ahead: centripetal -w^2 r along x;
+    # angular acceleration 3 rad/s^2 about z: tangential +alpha r along y
+    z3 = np.zeros(3)
+    k = Kinematics(0.0, z3, z3, np.eye(3), v_b=z3, omega_b=np.array([0, 0, 2.0]), v_dot_b=z3,
+                   omega_dot_b=np.array([0, 0, 3.0]), g_b=np.array([0, 0, G]), air_b=z3, V=z3, V_dot=z3)
+    np.testing.assert_allclose(specific_force(k, [0.5, 0, 0]), [-2.0, 1.5, -G])
+    # coordinated turn of the origin: v = (50, 0, 0), w = (0, 0, 0.1): a = w x v = (0, 5, 0)
+    k = Kinematics(0.0, z3, z3, np.eye(3), v_b=np.array([50.0, 0, 0]), omega_b=np.array([0, 0, 0.1]), v_dot_b=z3,
+                   omega_dot_b=z3, g_b=z3, air_b=z3, V=z3, V_dot=z3)
+    np.testing.assert_allclose(specific_force(k, z3), [0, 5.0, 0])
+
+
+def test_geodesy_against_a_spherical_earth_and_round_trip():
+    o = GeodeticOrigin(47.4, 8.5, 18000.0)
+    lat, lon, alt = o.to_geodetic(10000.0, -5000.0, 100.0)
+    assert alt == pytest.approx(17900.0)
+    # within 0.5 % of a sphere of the mean radius (the ellipsoid is flatter)
+    r = 6371000.0 + 18000.0
+    assert lat - 47.4 == pytest.approx(math.degrees(10000.0 / r), rel=5e-3)
+    assert lon - 8.5 == pytest.approx(math.degrees(-5000.0 / (r * math.cos(math.radians(47.4)))), rel=5e-3)
+    np.testing.assert_allclose(o.to_ned(lat, lon, alt), [10000.0, -5000.0, 100.0], atol=1e-6)
+
+
+def test_isa_table_against_ambiance():
+    table = IsaTable()
+    for h in (-1000.0, 0.0, 11000.0, 18003.3, 20000.0, 32017.0, 50000.0):
+        atm, a = Atmosphere(h), table(h)
+        assert a.density_kg_m3 == pytest.approx(atm.density[0], rel=1e-6)
+        assert a.pressure_pa == pytest.approx(atm.pressure[0], rel=1e-6)
+        assert a.temperature_k == pytest.approx(atm.temperature[0], abs=1e-6)
+        assert a.speed_of_sound_m_s == pytest.approx(atm.speed_of_sound[0], rel=1e-6)
+        assert table.pressure_altitude(atm.pressure[0]) == pytest.approx(h, abs=0.01)
+    with pytest.raises(ValueError, match="outside"):
+        table(90000.0)
+
+
+def test_wing_root_bending_moment_and_tip_sensors_in_steady_flight(fa):
+    plant = make_plant(PlantConfig(sensors=SensorConfig(noise=False)), fa=fa)
+    e = plant.step().elastic
+    # the lift bends both wings up (tip deflection < 0 with z down) and equally
+    assert e.tip_deflection_r_m < 0 and e.tip_deflection_r_m == pytest.approx(e.tip_deflection_l_m, rel=1e-9)
+    assert e.root_bending_moment_r_nm < 0
+    assert e.root_bending_moment_r_nm == pytest.approx(e.root_bending_moment_l_nm, rel=1e-9)
+    # EI(0) U''(0) q by hand
+    U2 = fa.shapes.bending_d2([0.0])[0]
+    assert e.root_bending_moment_r_nm == pytest.approx(fa.aircraft.wing.stations.EI_Nm2[0] * U2 @ e.q_r, rel=1e-12)
