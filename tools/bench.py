@@ -1,0 +1,135 @@
+"""Benchmark of the plant and its run loops (not a test).
+
+Prints the machine and, measured in this one run:
+
+* cost of one compiled (numba) rhs call vs one plain-numpy rhs call;
+* real-time factor of the plant alone (batch, no network);
+* real-time factor of a lockstep loop over UDP on loopback against a trivial
+  pymavlink controller process answering each HIL_SENSOR with
+  HIL_ACTUATOR_CONTROLS (trim commands);
+* real-time mode step lateness p50 / p99 at 250 Hz over ``--span`` seconds.
+
+Usage: ``python tools/bench.py [--span 60] [--batch-s 20] [--lockstep-s 20] [--json]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import platform
+import sys
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+
+
+def trivial_controller(url: str, trim, max_wall_s: float) -> None:
+    """Answer every HIL_SENSOR with the trim command (lockstep flag set)."""
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import common as M
+
+    c = mavutil.mavlink_connection(url, source_system=1, source_component=1, dialect="common")
+    c.mav.heartbeat_send(M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_GENERIC, 0, 0, M.MAV_STATE_ACTIVE)
+    u = list(trim) + [0.0] * (16 - len(trim))
+    end = time.monotonic() + max_wall_s
+    idle = time.monotonic()
+    while time.monotonic() < end and time.monotonic() - idle < 2.0:
+        m = c.recv_match(type="HIL_SENSOR", blocking=True, timeout=0.1)
+        if m is None:
+            continue
+        idle = time.monotonic()
+        c.mav.hil_actuator_controls_send(m.time_usec, u, 0, 1)
+    c.close()
+
+
+def per_call_us(f, args, n):
+    f(*args)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        f(*args)
+    return (time.perf_counter() - t0) / n * 1e6
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--span", type=float, default=60.0, help="real-time lateness span [s] (60)")
+    ap.add_argument("--batch-s", type=float, default=20.0, help="simulated seconds of the batch run (20)")
+    ap.add_argument("--lockstep-s", type=float, default=20.0, help="simulated seconds of the lockstep run (20)")
+    ap.add_argument("--json", action="store_true", help="print one JSON document instead of a table")
+    args = ap.parse_args(argv)
+
+    import numba
+    import numpy as np
+
+    from hale_sitl.mavlink.hil import HilLink
+    from hale_sitl.model import dynamics
+    from hale_sitl.model.model import FlexibleAircraft
+    from hale_sitl.runtime.loop import RunLoop
+    from hale_sitl.runtime.plant import PlantConfig, make_plant
+
+    res = {"machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+                       "cpu_count": os.cpu_count(), "python": platform.python_version(),
+                       "numpy": np.__version__, "numba": numba.__version__}}
+    log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+
+    fa = FlexibleAircraft.from_file()
+    log("compiling / loading the kernel ...")
+    plant = make_plant(PlantConfig(), fa=fa)
+    k = dynamics.compiled()
+    a = (0.0, plant.x, plant.trim.u0, plant.env, fa.tensors)
+    c_us = per_call_us(k.rhs, a, 20000)
+    n_us = per_call_us(dynamics.rhs, a, 2000)
+    res["rhs_call_us"] = {"compiled": round(c_us, 2), "numpy": round(n_us, 2), "numpy_over_compiled": round(n_us / c_us, 2)}
+
+    log(f"batch: {args.batch_s} s simulated ...")
+    plant = make_plant(PlantConfig(), fa=fa)
+    st = RunLoop(plant, "batch").run(args.batch_s)
+    res["batch_real_time_factor"] = round(st.real_time_factor, 2)
+    res["physics_rate_hz"] = plant.config.physics_rate_hz
+    res["sensor_rate_hz"] = plant.config.sensor_rate_hz
+
+    log(f"lockstep over UDP: {args.lockstep_s} s simulated ...")
+    plant = make_plant(PlantConfig(), fa=fa)
+    hil = HilLink("udpin:127.0.0.1:0")
+    url = f"udpout:127.0.0.1:{hil.transport.local_address[1]}"
+    proc = multiprocessing.get_context("fork").Process(
+        target=trivial_controller, args=(url, [float(v) for v in plant.trim_command], args.lockstep_s * 10 + 30))
+    proc.start()
+    try:
+        st = RunLoop(plant, "lockstep", hil=hil, connect_timeout_s=20.0).run(args.lockstep_s)
+    finally:
+        proc.join(timeout=10)
+        if proc.is_alive():
+            proc.terminate()
+        hil.close()
+    res["lockstep_udp_real_time_factor"] = round(st.real_time_factor, 2)
+
+    log(f"real time at 250 Hz: {args.span} s ...")
+    plant = make_plant(PlantConfig(), fa=fa)
+    st = RunLoop(plant, "realtime").run(args.span)
+    p50, p99 = st.lateness_percentiles_ms((50, 99))
+    res["realtime"] = {"span_s": args.span, "steps": st.steps, "late_steps_over_1ms": st.late_steps,
+                       "lateness_p50_ms": round(p50, 3), "lateness_p99_ms": round(p99, 3),
+                       "lateness_max_ms": round(max(st.lateness_s) * 1e3, 3),
+                       "real_time_factor": round(st.real_time_factor, 4)}
+    if args.json:
+        print(json.dumps(res, indent=1))
+        return 0
+    m = res["machine"]
+    print(f"machine   {m['platform']} | {m['processor']} | {m['cpu_count']} CPUs | Python {m['python']} "
+          f"| numpy {m['numpy']} | numba {m['numba']}")
+    r = res["rhs_call_us"]
+    print(f"rhs call  compiled {r['compiled']:.1f} us, numpy {r['numpy']:.1f} us  (numpy / compiled = {r['numpy_over_compiled']:.1f})")
+    print(f"batch     real-time factor {res['batch_real_time_factor']:.2f}  "
+          f"(physics {res['physics_rate_hz']:.0f} Hz, sensors {res['sensor_rate_hz']:.0f} Hz)")
+    print(f"lockstep  real-time factor {res['lockstep_udp_real_time_factor']:.2f}  (UDP loopback, trivial pymavlink controller process)")
+    rt = res["realtime"]
+    print(f"realtime  {rt['steps']} steps over {rt['span_s']:.0f} s: lateness p50 {rt['lateness_p50_ms']:.3f} ms, "
+          f"p99 {rt['lateness_p99_ms']:.3f} ms, max {rt['lateness_max_ms']:.3f} ms, late (> 1 ms) {rt['late_steps_over_1ms']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
