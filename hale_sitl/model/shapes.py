@@ -8,13 +8,18 @@ Bending: eigenfunctions of a uniform cantilever beam, Eq. (44),
 with cos(b_j l) cosh(b_j l) = -1.  Torsion: eigenfunctions of a uniform
 clamped-free shaft, Eq. (45), Psi_j(y) = sin((2j - 1) pi y / (2 l)).
 
-Sign convention (stated once, used everywhere): every bending mode is
-multiplied by the sign of its tip value, so U_j(l) > 0 for all j.  Eq. (44)
-as printed gives U_2(l) < 0; only with the positive-tip convention does a
-root-heavy, positive EI distribution give the negative K_12 of Eq. (46)
-(see ``paper_data.json``).  The amplitude of Eq. (44) is kept (U_1(l) =
-2.724, U_2(l) = 1.964), so modal stiffnesses are directly comparable with
-Eq. (46).  Torsion modes are positive at the tip already.
+Normalisation (stated once, used everywhere): every bending mode is Eq.
+(44) divided by its tip value, so U_j(l) = +1 and q_j is the tip
+deflection of mode j [m].  Eq. (44) as printed has U_1(l) = 2.724 and
+U_2(l) = -1.964.  Only the unit-tip normalisation makes the paper's numbers
+agree with each other: with it, a smooth root-heavy EI reproduces Eq. (46)
+exactly (negative K_12 included); Table 5's first restrained bending root
+(|lambda|^2 = K_11 / m_11) implies a wing of about 4 kg/m, consistent with the
+inertia of Eq. (47) and the trim deflections of Table 1 (tip deflection
+~1.2 m); with Eq. (44)'s amplitude they would need a wing of 0.6 kg/m that
+Eq. (47)'s J_xx rules out (docs/calibration.md).  Torsion modes are used as
+printed, Eq. (45): Psi_2(l) = -1; with that, a root-heavy GJ gives the
+positive K_12 of Eq. (46).
 """
 
 from __future__ import annotations
@@ -57,10 +62,10 @@ class ModeShapes:
         self.beta = bl / self.length_m  # [1/m]
         self._sigma = (np.sin(bl) + np.sinh(bl)) / (np.cos(bl) + np.cosh(bl))
         raw_tip = np.sin(bl) - np.sinh(bl) - self._sigma * (np.cos(bl) - np.cosh(bl))
-        self._sign = np.sign(raw_tip)
+        self._sign = 1.0 / raw_tip  # unit tip value
         self.torsion_k = (2 * np.arange(1, self.nt + 1) - 1) * np.pi / (2 * self.length_m)  # [1/m]
 
-    # Bending, Eq. (44) with the positive-tip convention ------------------
+    # Bending, Eq. (44) normalised to a unit tip value ---------------------
     def bending(self, y_m) -> np.ndarray:
         """U_j(y), shape (len(y), nb), dimensionless."""
         by = np.outer(np.asarray(y_m, dtype=float), self.beta)
