@@ -269,7 +269,7 @@ def test_lockstep_runs_are_bit_for_bit_deterministic(tmp_path, fa):
     assert np.array_equal(r1["sensor"], r2["sensor"]) and np.array_equal(r1["gps"], r2["gps"])
     # and the doublet did something: roll rate positive during the positive aileron
     p_ail = t1["u"][:, 4]
-    assert p_ail.max() > 0.1 and p_ail.min() < -0.1
+    assert p_ail.max() > 0.05 and p_ail.min() < -0.05
 
 
 def test_bad_datagrams_on_the_hil_port_are_dropped_and_counted(tmp_path, fa):

@@ -199,8 +199,10 @@ class Plant:
         st = wing.stations
         self._wing_area_m2 = 2.0 * float(np.trapezoid(st.chord_m, st.y_m))
         self._weight_n = mt.mass_kg * self.g
+        self._sl_theta, self._sl_v = self.layout.theta, self.layout.V_v
         if recorder is not None:
             recorder.append(0.0, self.x, self.actuators.u, self.actuators.command)
+        self._check()
         self.output = self._measure()
 
     # ---------------------------------------------------------- settings
@@ -291,7 +293,7 @@ class Plant:
         self.step_index += 1
         self.counters.steps += 1
         self._check()
-        self.air = self.isa(self.altitude_m())
+        self.air = self._cache[2]
         self.env = self._env()
         self.output = self._measure()
         return self.output
@@ -306,6 +308,9 @@ class Plant:
 
     # ---------------------------------------------------------- checks
     def _check(self) -> None:
+        """Raise :class:`DivergenceError` if the state is out of bounds; on
+        success leave V, the tip values and the air data of the state in
+        ``self._cache`` for the sensors."""
         x, t, L = self.x, self.time_s, self.layout
         if not np.all(np.isfinite(x)):
             if self._diverged_in_kernel:
@@ -313,44 +318,45 @@ class Plant:
             bad = [L.state_names[i] for i in np.flatnonzero(~np.isfinite(x))]
             raise DivergenceError(t, "state", f"is not finite ({', '.join(bad[:6])})")
         tips = self.fa.tip_values(x)
-        l = self.fa.aircraft.wing.half_length_m
+        lim = TIP_DEFLECTION_FRACTION * self.fa.aircraft.wing.half_length_m
         for side in ("r", "l"):
             d, tw = tips[f"tip_deflection_{side}_m"], tips[f"tip_twist_{side}_rad"]
-            if abs(d) > TIP_DEFLECTION_FRACTION * l:
-                raise DivergenceError(t, f"tip deflection ({side})", f"{d:.2f} m beyond +-{TIP_DEFLECTION_FRACTION * l:.2f} m")
+            if abs(d) > lim:
+                raise DivergenceError(t, f"tip deflection ({side})", f"{d:.2f} m beyond +-{lim:.2f} m")
             if abs(tw) > TIP_TWIST_LIMIT_RAD:
                 raise DivergenceError(t, f"tip twist ({side})", f"{math.degrees(tw):.1f} deg beyond +-30 deg")
-        pitch = float(x[L.theta.start + 1])
-        if abs(pitch) > PITCH_LIMIT_RAD:
-            raise DivergenceError(t, "pitch", f"{math.degrees(pitch):.1f} deg beyond +-85 deg (Euler singularity)")
+        eul = x[self._sl_theta]
+        if abs(float(eul[1])) > PITCH_LIMIT_RAD:
+            raise DivergenceError(t, "pitch", f"{math.degrees(eul[1]):.1f} deg beyond +-85 deg (Euler singularity)")
         alt = self.altitude_m(x)
         if not self.isa.h[0] <= alt <= self.isa.h[-1]:
             raise DivergenceError(t, "altitude", f"{alt:.0f} m outside the standard atmosphere")
         air = self.isa(alt)
         V = self.kernel.velocities(x, self.fa.tensors)
-        C = dynamics.euler_dcm(*x[L.theta])
-        tas = float(np.linalg.norm(V[L.V_v] - C @ self.wind_ned))
+        C = dynamics.euler_dcm(float(eul[0]), float(eul[1]), float(eul[2]))
+        tas = float(np.linalg.norm(V[self._sl_v] - C @ self.wind_ned))
         v_stall = math.sqrt(2.0 * self._weight_n / (air.density_kg_m3 * self._wing_area_m2 * CL_MAX_STALL))
         if not tas >= STALL_FRACTION * v_stall:
             raise DivergenceError(t, "airspeed", f"{tas:.1f} m/s below {STALL_FRACTION} x stall speed {v_stall:.1f} m/s")
         mach = tas / air.speed_of_sound_m_s
         if mach >= MACH_LIMIT:
             raise DivergenceError(t, "Mach number", f"{mach:.2f} >= {MACH_LIMIT}")
+        self._cache = (V, tips, air)
 
     # ---------------------------------------------------------- sensors
     def _measure(self) -> PlantOutput:
         x, t, k = self.x, self.time_s, self.kernel
         mt = self.fa.tensors
         u = self.actuators.u
+        V, tips, _air = self._cache
         xdot = k.rhs(t, x, u, self.env, mt)
-        V = k.velocities(x, mt)
         V_dot = k.accelerations(x, xdot, mt)
         self.counters.rhs_calls += 1
         s = self.sensors
         kin = s.kinematics(t, x, V, V_dot, self.g, self.wind_ned)
         gps = s.gps(kin) if self.step_index % self.gps_every == 0 else None
         return PlantOutput(time_s=t, step=self.step_index, imu=s.imu(kin, self.air), gps=gps,
-                           truth=s.truth(kin, self.air), elastic=s.elastic(kin, x),
+                           truth=s.truth(kin, self.air), elastic=s.elastic(kin, x, tips),
                            controls=self.actuators.command.copy())
 
     def close(self) -> None:

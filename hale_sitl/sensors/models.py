@@ -309,7 +309,7 @@ class SensorSuite:
         f = specific_force(k, r) + 2.0 * cross(k.omega_b, rd) + rdd
         return float(f[2])
 
-    def elastic(self, k: Kinematics, x) -> ElasticSample:
+    def elastic(self, k: Kinematics, x, tips: dict | None = None) -> ElasticSample:
         """Modal state (true) and the wing sensors (noisy).
 
         Root bending moment M = EI(0) U''(0) q [N m], positive when the
@@ -317,7 +317,7 @@ class SensorSuite:
         """
         L, fa = self.fa.layout, self.fa
         V, Vd = k.V, k.V_dot
-        tips = fa.tip_values(x)
+        tips = fa.tip_values(x) if tips is None else tips
         q_r, q_l = x[L.q_r], x[L.q_l]
         true = np.array([
             self._tip_specific_force_z(k, "r", q_r, V[L.V_s_r], Vd[L.V_s_r]),
