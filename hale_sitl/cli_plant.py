@@ -79,6 +79,23 @@ def build_parameter_store(*spec_lists):
     return store
 
 
+def attach_gcs(loop, url: str, tlog=None):
+    """Make the plant of ``loop`` the vehicle on a GCS link: opens ``url``,
+    registers the plant's and the loop's parameters (SIM_WIND_N/E/D,
+    SIM_NOISE, SIM_SPEEDUP) and sets ``loop.gcs``.  Returns the
+    :class:`~hale_sitl.mavlink.vehicle.VehicleServices`."""
+    from hale_sitl.mavlink.transport import open_link
+    from hale_sitl.mavlink.vehicle import VehicleServices, VehicleSnapshot
+
+    plant = loop.plant
+    link = open_link(url, tlog=tlog)
+    params = build_parameter_store(plant.parameter_specs(), loop.parameter_specs())
+    gcs = VehicleServices(link, params, lambda: VehicleSnapshot(
+        truth=plant.output.truth, controls=_controls16(plant.output.controls)))
+    loop.gcs = gcs
+    return gcs
+
+
 class StatusLine:
     """One-line live status on a terminal (stderr, only if it is a tty)."""
 
@@ -114,8 +131,6 @@ def run_plant(args) -> int:
     """Run the ``plant`` subcommand; returns the exit status."""
     from hale_sitl.mavlink.hil import HilLink
     from hale_sitl.mavlink.tlog import TlogWriter
-    from hale_sitl.mavlink.transport import open_link
-    from hale_sitl.mavlink.vehicle import VehicleServices, VehicleSnapshot
     from hale_sitl.runtime.loop import LinkLostError, RunLoop, stop_on_signals
     from hale_sitl.runtime.plant import DivergenceError, PlantConfig, make_plant
     from hale_sitl.sensors.models import SensorConfig
@@ -147,11 +162,8 @@ def run_plant(args) -> int:
         loop = RunLoop(plant, mode, hil=hil, speed_factor=args.speed_factor, status=status,
                        connect_timeout_s=args.connect_timeout)
         if args.gcs:
-            gcs_link = open_link(args.gcs, tlog=tlog)
-            params = build_parameter_store(plant.parameter_specs(), loop.parameter_specs())
-            gcs = VehicleServices(gcs_link, params, lambda: VehicleSnapshot(
-                truth=plant.output.truth, controls=_controls16(plant.output.controls)))
-            loop.gcs = gcs
+            gcs = attach_gcs(loop, args.gcs, tlog=tlog)
+            gcs_link = gcs.transport
         with stop_on_signals(loop):
             stats = loop.run(args.duration)
     except DivergenceError as e:
