@@ -169,11 +169,13 @@ def test_flight_holds_trim_for_60_s(flight, fa):
     assert hil.stats.lockstep_timeouts == 0
     x0, x1 = truth["x"][0], truth["x"][-1]
     L = fa.layout
-    # stated drift bounds over 60 s with trim commands held (float32 on the wire)
-    assert abs(col(truth, "Z")[-1]) < 0.05  # altitude [m]
-    assert np.max(np.abs(col(truth, "theta") - x0[L.theta][1])) < 1e-4  # pitch [rad]
-    assert np.max(np.abs(truth["x"][:, L.theta][:, [0, 2]])) < 1e-6  # roll, yaw [rad]
-    assert np.max(np.abs(truth["x"][:, L.q] - x0[L.q])) < 1e-3  # bending [m]
+    # stated drift bounds over 60 s with the trim commands held (rounded to
+    # float32 on the wire; measured: |dZ| ~ 2e-5 m, |d theta| ~ 3e-8 rad)
+    assert np.max(np.abs(col(truth, "Z"))) < 1e-3  # altitude [m]
+    assert np.max(np.abs(col(truth, "theta") - x0[L.theta][1])) < 1e-6  # pitch [rad]
+    assert np.max(np.abs(truth["x"][:, L.theta][:, [0, 2]])) < 1e-9  # roll, yaw [rad]
+    assert np.max(np.abs(truth["x"][:, L.q] - x0[L.q])) < 1e-6  # bending [m]
+    assert np.max(np.abs(truth["x"][:, L.xi] - x0[L.xi])) < 1e-6  # torsion [rad]
     # the truth log advances at 500 Hz with the trim speed
     assert truth["t"][-1] == pytest.approx(FLIGHT_S) and len(truth["t"]) == int(FLIGHT_S * 500) + 1
     assert col(truth, "X")[-1] == pytest.approx(50.0 * FLIGHT_S, rel=1e-4)
@@ -280,3 +282,23 @@ def test_bad_datagrams_on_the_hil_port_are_dropped_and_counted(tmp_path, fa):
     assert c.dropped_malformed >= 25
     assert hil.stats.lockstep_timeouts == 0
     assert abs(col(truth, "Z")[-1]) < 0.01  # the garbage never reached the actuators
+
+
+def test_tlog_records_both_directions(flight):
+    from pymavlink import mavutil
+
+    plant = flight[2]
+    log = mavutil.mavlink_connection(str(plant.recorder.dir / "plant.tlog"), dialect="common")
+    counts, stamps = {}, []
+    for _ in range(200000):
+        m = log.recv_match()
+        if m is None:
+            break
+        counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+        if m.get_type() == "HIL_SENSOR":
+            stamps.append((m._timestamp, m.time_usec))
+    n = int(FLIGHT_S / DT)
+    assert counts["HIL_SENSOR"] == n and counts["HIL_ACTUATOR_CONTROLS"] == n  # sent and received
+    assert counts["COMMAND_LONG"] == 1 and counts["COMMAND_ACK"] == 1
+    # tlog stamps are simulation time
+    assert all(abs(ts - us * 1e-6) < 1e-6 for ts, us in stamps[::500])
