@@ -41,7 +41,7 @@ def px4_client(url, out_path, trim, duration_s, doublet=False, bad_packets=False
     from pymavlink.dialects.v20 import common as M
 
     c = None
-    for _ in range(200):  # the plant's server may not listen yet
+    for _ in range(1500):  # the plant's server may not listen yet (30 s)
         try:
             c = mavutil.mavlink_connection(url, source_system=1, source_component=1, dialect="common")
             break
