@@ -13,7 +13,6 @@ ambiance, finite differences of the logged position).
 import math
 import multiprocessing
 import os
-import socket
 import time
 
 os.environ.setdefault("MAVLINK20", "1")

@@ -91,3 +91,36 @@ def test_ground_station_sees_the_vehicle_and_parameters_take_effect(fa):
     assert tr.airspeed_true_m_s == pytest.approx(np.linalg.norm(tr.vel_ned_m_s - [10.0, 0, 0]), rel=1e-9)
     assert abs(tr.airspeed_true_m_s - np.linalg.norm(tr.vel_ned_m_s)) > 1.0
     assert seen["GLOBAL_POSITION_INT"].alt == pytest.approx(18000e3, abs=5e3)
+
+
+def test_status_line_only_on_a_terminal(fa):
+    import io
+
+    from hale_sitl.cli_plant import StatusLine
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    plant = make_plant(PlantConfig(), fa=fa)
+    loop = RunLoop(plant, "batch")
+    out = plant.step()
+    quiet, tty = StatusLine(io.StringIO()), StatusLine(Tty())
+    quiet(loop, out)
+    tty(loop, out)
+    assert quiet.stream.getvalue() == ""
+    line = tty.stream.getvalue()
+    assert line.startswith("\r") and "\n" not in line
+    for field in ("0.00 s", "real time", "V  50.00 m/s", "h   18000.0 m", "tip"):
+        assert field in line
+
+
+def test_plant_subcommand_is_registered_in_the_main_cli():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "hale_sitl.cli", "plant", "--help"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0
+    for opt in ("--hil", "--gcs", "--lockstep", "--realtime", "--speed-factor", "--aircraft", "--speed", "--altitude",
+                "--duration", "--log-dir", "--seed"):
+        assert opt in r.stdout

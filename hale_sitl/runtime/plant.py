@@ -36,7 +36,7 @@ Divergence bounds (checked every sensor period):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -373,4 +373,4 @@ def make_plant(config: PlantConfig = PlantConfig(), *, aircraft_path=None, log_d
     return Plant(fa, config, rng=rng, recorder=rec)
 
 
-__all__ = ["DivergenceError", "Plant", "PlantConfig", "PlantOutput", "make_plant", "replace"]
+__all__ = ["DivergenceError", "Plant", "PlantConfig", "PlantOutput", "make_plant"]
