@@ -23,8 +23,11 @@ needs_paper = pytest.mark.skipif(PAPER is None, reason="shared/reference/paper_d
 @needs_paper
 def test_wing_axes_match_eq_42_to_four_decimals():
     ac = load_aircraft()
-    np.testing.assert_allclose(ac.C_r, PAPER["geometry"]["C_r"], atol=0.5e-4 + 1e-9)
-    np.testing.assert_allclose(ac.C_l, PAPER["geometry"]["C_l"], atol=0.5e-4 + 1e-9)
+    # the printed digits are partly truncated (sin 5.15 deg = 0.08976 is printed 0.0897,
+    # cos 0.2484 deg = 0.999991 as 0.9999), partly rounded (-0.000389 as -0.0004): so "to
+    # 4 decimals" means within one unit of the 4th decimal
+    np.testing.assert_allclose(ac.C_r, PAPER["geometry"]["C_r"], atol=1e-4)
+    np.testing.assert_allclose(ac.C_l, PAPER["geometry"]["C_l"], atol=1e-4)
 
 
 @needs_paper

@@ -194,9 +194,14 @@ def test_heavy_fuselage_tends_to_restrained():
     tq = trim_quasi_rigid(fa, 50.0, env)
     lam_r = sort_eigenvalues(scipy.linalg.eigvals(linearize_restrained(fa, tq).A))
     lam_c = sort_eigenvalues(scipy.linalg.eigvals(linearize_complete(fa, trim_complete(fa, 50.0, env, tq)).A))
-    n = len(lam_r)
-    np.testing.assert_allclose(np.sort_complex(lam_c[-n:]), np.sort_complex(lam_r), rtol=0,
-                               atol=1e-3 * np.abs(lam_r).max())
+    # every restrained root has a complete-model root next to it (one-to-one assignment)
+    from scipy.optimize import linear_sum_assignment
+    cost = np.abs(lam_r[:, None] - lam_c[None, :])
+    rows, cols = linear_sum_assignment(cost)
+    assert cost[rows, cols].max() < 1e-3 * np.abs(lam_r).max(), (lam_r, lam_c[cols])
+    # the 12 roots left over are the (now very slow) rigid-body ones
+    rest = np.delete(lam_c, cols)
+    assert np.abs(rest).max() < 1e-2
 
 
 def test_compiled_kernel_is_the_same_function(bundled):
@@ -205,3 +210,19 @@ def test_compiled_kernel_is_the_same_function(bundled):
     x = tc.x0 + np.random.default_rng(3).normal(0, 1e-2, tc.x0.size)
     np.testing.assert_allclose(k.rhs(0.0, x, tc.u0, env, fa.tensors), dynamics.rhs(0.0, x, tc.u0, env, fa.tensors),
                                rtol=1e-12, atol=1e-9)
+
+
+def test_accelerations_are_the_time_derivative_of_the_velocities(bundled):
+    """V_dot from the kernel against a central difference of V along the motion."""
+    fa, env, tq, tc = bundled
+    L = fa.layout
+    V = fa.velocities(tc.x0)
+    V[L.V_omega] = [0.05, -0.02, 0.03]
+    V[L.V_s_r] = [0.3, -0.1]
+    V[L.V_eta_l] = [0.02, 0.01]
+    x = fa.state_from_velocities(tc.x0[:L.n_velocity], V)
+    xd = dynamics.rhs(0.0, x, tc.u0, env, fa.tensors)
+    h = 1e-5
+    fd = (fa.velocities(x + h * xd) - fa.velocities(x - h * xd)) / (2 * h)
+    acc = dynamics.accelerations(x, xd, fa.tensors)
+    np.testing.assert_allclose(acc, fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())

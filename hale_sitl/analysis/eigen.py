@@ -35,11 +35,28 @@ def _tidy(lam: np.ndarray, scale: float) -> np.ndarray:
     return lam
 
 
+def _order(lam: np.ndarray) -> np.ndarray:
+    """Indices in modulus order, each +imag root followed by its conjugate."""
+    idx = list(np.lexsort((-lam.imag, np.round(np.abs(lam), 9))))
+    out, used = [], set()
+    for k in idx:
+        if k in used or lam[k].imag < 0:
+            continue
+        out.append(k)
+        used.add(k)
+        if lam[k].imag > 0:
+            partners = [j for j in idx if j not in used and lam[j].imag < 0]
+            j = min(partners, key=lambda j: abs(lam[j] - np.conj(lam[k])))
+            out.append(j)
+            used.add(j)
+    out += [k for k in idx if k not in used]  # unpaired negative-imag roots (not for real A)
+    return np.array(out, dtype=int)
+
+
 def sort_eigenvalues(lam: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """Modulus order; a pair as (+imag, -imag); tiny parts set to zero."""
     lam = _tidy(lam, scale)
-    order = np.lexsort((-lam.imag, np.round(np.abs(lam), 9)))
-    return lam[order]
+    return lam[_order(lam)]
 
 
 def eigen_table(A: np.ndarray, labels=None, lam=None) -> list[Mode]:
@@ -47,7 +64,7 @@ def eigen_table(A: np.ndarray, labels=None, lam=None) -> list[Mode]:
     lam = scipy.linalg.eigvals(A) if lam is None else lam
     scale = max(1.0, float(np.max(np.abs(lam))))
     lam_t = _tidy(lam, scale)
-    order = np.lexsort((-lam_t.imag, np.round(np.abs(lam_t), 9)))
+    order = _order(lam_t)
     out = []
     for k in order:
         z = lam_t[k]

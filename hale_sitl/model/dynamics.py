@@ -49,88 +49,126 @@ def _cross(a, b):
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
+def _omega_rows(qb, mt):
+    """R(q) = M(q)[3:6, :], the only rows of M that depend on q (3, nV)."""
+    qq = np.outer(qb, qb).ravel()
+    return mt.M0[3:6, :] + ((qb @ mt.Rq1) + 0.5 * (qq @ mt.Rq2)).reshape(3, mt.nV)
+
+
+def _omega_rows_gradient(qb, mt):
+    """dR/dq_j for every j, (2nb, 3, nV)."""
+    nq, nV = mt.nb2, mt.nV
+    return (mt.Rq1 + (mt.dRq2 @ qb).reshape(nq, 3 * nV)).reshape(nq, 3, nV)
+
+
 def mass_matrix(qb, mt):
     """M(q) of Eq. (7) from its exact quadratic expansion in the bending coordinates."""
-    nV = mt.nV
-    qq = np.outer(qb, qb).ravel()
-    return mt.M0 + ((qb @ mt.M1) + 0.5 * (qq @ mt.M2)).reshape(nV, nV)
+    R = _omega_rows(qb, mt)
+    M = mt.M0 + 0.0 * qb[0]  # a copy, complex when q is
+    M[3:6, :] = R
+    M[:, 3:6] = R.T
+    return M
 
 
 def kinetic_gradient(qb, V, mt):
-    """dT/dq_i at constant V, Eq. (11), as 1/2 V^T (dM/dq) V."""
-    nq = mt.nb2
-    W = np.outer(V, V).ravel()
-    first = mt.M1 @ W
-    second = (mt.M2 @ W).reshape(nq, nq) @ qb
-    return 0.5 * (first + second)
+    """dT/dq_i at constant V, Eq. (11), as 1/2 V^T (dM/dq) V.
+
+    dM/dq_j has entries only in the omega rows and columns, so
+    1/2 V^T dM_j V = omega . (dR_j V) - 1/2 omega . (dR_j[:, omega] omega).
+    """
+    nq, nV = mt.nb2, mt.nV
+    dR = _omega_rows_gradient(qb, mt).reshape(nq * 3, nV)
+    Vw = V * 0.0
+    Vw[3:6] = V[3:6]
+    return ((dR @ V - 0.5 * (dR @ Vw)).reshape(nq, 3)) @ V[3:6]
 
 
 def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
-    """Resultants F, M (body) and generalized forces Q, Theta (Eq. 12).
+    """Resultants F, M (body axes) and generalized forces Q, Theta, Eq. (12).
 
-    Aerodynamics (Eqs. 13-21), gravity (Eq. 22) and the eight engines.
+    Aerodynamic strips (Eqs. 13-21), the eight engines and gravity (Eq. 22).
+    One explicit loop over the loaded points: compiled by numba it runs
+    without temporaries (the hot path of the plant).
     """
     ns = mt.n_strips
+    n_pts = mt.rx.shape[0]
+    nq, nt = qb.shape[0], xi.shape[0]
     rho, a_sound, g = env[ENV_RHO], env[ENV_A], env[ENV_G]
-    v_air = v_b - C @ env[3:6]
-    # --- velocities of the loaded points, Eq. (5), component axes
-    Cx, Cy, Cz = mt.Cx[:ns], mt.Cy[:ns], mt.Cz[:ns]
-    rx, ry, rz0 = mt.rx[:ns], mt.ry[:ns], mt.rz[:ns]
-    rz = rz0 + mt.Ub[:ns] @ qb
-    vx, vy, vz = Cx @ v_air, Cy @ v_air, Cz @ v_air
-    wx, wy, wz = Cx @ omega_b, Cy @ omega_b, Cz @ omega_b
-    wdot = mt.Ub[:ns] @ sb  # bending velocity along z_i
-    psi = mt.Pt[:ns] @ xi
-    psidot = mt.Pt[:ns] @ eta
-    ux = vx + wy * rz - wz * ry + psidot * rz0
-    uy = vy + wz * rx - wx * rz
-    uz = vz + wx * ry - wy * rx + wdot - psidot * rx
-    fwd, nrm = mt.fwd, mt.nrm
-    b = fwd[:, 0] * ux + fwd[:, 1] * uy + fwd[:, 2] * uz  # forward component
-    an = -(nrm[:, 0] * ux + nrm[:, 1] * uy + nrm[:, 2] * uz)  # flow from the lift side
-    alpha = np.arctan(an / b) + mt.twist_sign * psi  # Eqs. (14), (17), (19), (21)
-    speed2 = ux * ux + uy * uy + uz * uz
-    qdyn = 0.5 * rho * speed2
-    airspeed2 = v_air @ v_air
-    beta_c = 1.0 / np.sqrt(1.0 - airspeed2 / (a_sound * a_sound))  # compressibility
-    CL = beta_c * (mt.CL0 + mt.CLa * alpha) + mt.G_ctrl @ u[4:7]
-    CD = mt.CD0 + mt.CDa * alpha
-    lift = qdyn * mt.chord * CL * mt.width
-    drag = qdyn * mt.chord * CD * mt.width
-    vp = np.sqrt(an * an + b * b)
-    cf = (lift * an - drag * b) / vp  # force along fwd
-    cn = (lift * b + drag * an) / vp  # force along nrm
-    fx = cf * fwd[:, 0] + cn * nrm[:, 0]
-    fy = cf * fwd[:, 1] + cn * nrm[:, 1]
-    fz = cf * fwd[:, 2] + cn * nrm[:, 2]
-    mac = qdyn * mt.chord * mt.chord * mt.Cm * mt.width
-    mx, my, mz = mac * mt.hinge[:, 0], mac * mt.hinge[:, 1], mac * mt.hinge[:, 2]
-    # --- engines: thrust along body x, Eq. (43)
-    Ce_x = mt.Cx[ns:, 0]
-    Ce_y = mt.Cy[ns:, 0]
-    Ce_z = mt.Cz[ns:, 0]
-    T = u[mt.engine_pair]
-    ex, ey, ez = T * Ce_x, T * Ce_y, T * Ce_z
-    erx, ery, erz0 = mt.rx[ns:], mt.ry[ns:], mt.rz[ns:]
-    erz = erz0 + mt.Ub[ns:] @ qb
-    # --- resultants, Eq. (12): sum over points of C_i^T f and C_i^T (r + u) x f
-    F = Cx.T @ fx + Cy.T @ fy + Cz.T @ fz
-    F = F + mt.Cx[ns:].T @ ex + mt.Cy[ns:].T @ ey + mt.Cz[ns:].T @ ez
-    Mcx = ry * fz - rz * fy + mx
-    Mcy = rz * fx - rx * fz + my
-    Mcz = rx * fy - ry * fx + mz
-    M = Cx.T @ Mcx + Cy.T @ Mcy + Cz.T @ Mcz
-    Mex = ery * ez - erz * ey
-    Mey = erz * ex - erx * ez
-    Mez = erx * ey - ery * ex
-    M = M + mt.Cx[ns:].T @ Mex + mt.Cy[ns:].T @ Mey + mt.Cz[ns:].T @ Mez
-    Q = mt.Ub[:ns].T @ fz + mt.Ub[ns:].T @ ez
-    # Theta uses the undeformed r~ (Eq. 12) plus the section moment
-    Th = mt.Pt[:ns].T @ (rz0 * fx - rx * fz + my) + mt.Pt[ns:].T @ (erz0 * ex - erx * ez)
-    # --- gravity, Eq. (22)
+    zero = 0.0 * (v_b[0] + omega_b[0] + u[0])  # real, or complex under the complex step
+    # air velocity of the body origin, body axes: v - C w_NED
+    va0 = v_b[0] - (C[0, 0] * env[3] + C[0, 1] * env[4] + C[0, 2] * env[5])
+    va1 = v_b[1] - (C[1, 0] * env[3] + C[1, 1] * env[4] + C[1, 2] * env[5])
+    va2 = v_b[2] - (C[2, 0] * env[3] + C[2, 1] * env[4] + C[2, 2] * env[5])
+    beta_c = 1.0 / np.sqrt(1.0 - (va0 * va0 + va1 * va1 + va2 * va2) / (a_sound * a_sound))  # compressibility
+    F = np.zeros(3) + zero
+    M = np.zeros(3) + zero
+    Q = np.zeros(nq) + zero
+    Th = np.zeros(nt) + zero
+    for k in range(n_pts):
+        cx, cy, cz = mt.Cx[k], mt.Cy[k], mt.Cz[k]  # rows of C_i: component axes from body axes
+        w_el = zero
+        wdot = zero
+        for j in range(nq):
+            w_el += mt.Ub[k, j] * qb[j]
+            wdot += mt.Ub[k, j] * sb[j]
+        rx, ry, rz0 = mt.rx[k], mt.ry[k], mt.rz[k]
+        rz = rz0 + w_el  # r + U q: bending moves the point along z_i
+        if k < ns:
+            # --- aerodynamic strip at its quarter chord
+            psi = zero
+            psidot = zero
+            for j in range(nt):
+                psi += mt.Pt[k, j] * xi[j]
+                psidot += mt.Pt[k, j] * eta[j]
+            vx = cx[0] * va0 + cx[1] * va1 + cx[2] * va2
+            vy = cy[0] * va0 + cy[1] * va1 + cy[2] * va2
+            vz = cz[0] * va0 + cz[1] * va1 + cz[2] * va2
+            wx = cx[0] * omega_b[0] + cx[1] * omega_b[1] + cx[2] * omega_b[2]
+            wy = cy[0] * omega_b[0] + cy[1] * omega_b[1] + cy[2] * omega_b[2]
+            wz = cz[0] * omega_b[0] + cz[1] * omega_b[1] + cz[2] * omega_b[2]
+            # v_bar = C_i v + (C_i omega) x (r + u) + U s + (e_y x r) Psi eta, Eq. (5)
+            ux = vx + wy * rz - wz * ry + psidot * rz0
+            uy = vy + wz * rx - wx * rz
+            uz = vz + wx * ry - wy * rx + wdot - psidot * rx
+            f, n = mt.fwd[k], mt.nrm[k]
+            b = f[0] * ux + f[1] * uy + f[2] * uz  # forward component
+            an = -(n[0] * ux + n[1] * uy + n[2] * uz)  # flow from the lift side
+            alpha = np.arctan(an / b) + mt.twist_sign[k] * psi  # Eqs. (14), (17), (19), (21)
+            qcw = 0.5 * rho * (ux * ux + uy * uy + uz * uz) * mt.chord[k] * mt.width[k]
+            gc = mt.G_ctrl[k]
+            CL = beta_c * (mt.CL0[k] + mt.CLa[k] * alpha) + gc[0] * u[4] + gc[1] * u[5] + gc[2] * u[6]
+            lift = qcw * CL  # Eqs. (15), (17), (19), (21)
+            drag = qcw * (mt.CD0[k] + mt.CDa[k] * alpha)
+            vp = np.sqrt(an * an + b * b)
+            cf = (lift * an - drag * b) / vp  # along fwd: Eqs. (13), (16), (18), (20)
+            cn = (lift * b + drag * an) / vp  # along nrm
+            fx = cf * f[0] + cn * n[0]
+            fy = cf * f[1] + cn * n[1]
+            fz = cf * f[2] + cn * n[2]
+            mac = qcw * mt.chord[k] * mt.Cm[k]  # section moment about the nose-up axis
+            h = mt.hinge[k]
+            mx, my, mz = mac * h[0], mac * h[1], mac * h[2]
+        else:
+            # --- engine: thrust T_j along body x, i.e. C_i [T, 0, 0] in component axes
+            T = u[mt.engine_pair[k - ns]]
+            fx, fy, fz = T * cx[0], T * cy[0], T * cz[0]
+            mx = my = mz = zero
+        # Eq. (12): F += C_i^T f, M += C_i^T ((r + u) x f + m), Q += U^T f_z, Theta += Psi^T (r x f + m)_y
+        mcx = ry * fz - rz * fy + mx
+        mcy = rz * fx - rx * fz + my
+        mcz = rx * fy - ry * fx + mz
+        for i in range(3):
+            F[i] += cx[i] * fx + cy[i] * fy + cz[i] * fz
+            M[i] += cx[i] * mcx + cy[i] * mcy + cz[i] * mcz
+        for j in range(nq):
+            Q[j] += mt.Ub[k, j] * fz
+        t_y = rz0 * fx - rx * fz + my  # Theta uses the undeformed r (Eq. 12)
+        for j in range(nt):
+            Th[j] += mt.Pt[k, j] * t_y
+    # --- gravity, Eq. (22): g in body axes is the third column of C times g
     g_b = C[:, 2] * g
     F = F + mt.mass_kg * g_b
-    s = mt.s0 + mt.S1 @ qb
+    s = mt.s0 + mt.S1 @ qb  # first moment of the deformed aircraft
     M = M + _cross(s, g_b)
     Q = Q + mt.GQ @ g_b
     Th = Th + mt.GT @ g_b
@@ -235,13 +273,33 @@ def accelerations(x, xdot, mt):
     qb = x[6:6 + nq]
     V = velocities(x, mt)
     sb = V[6:6 + nq]
-    dM = (sb @ mt.M1 + ((np.outer(sb, qb).ravel()) @ mt.M2)).reshape(nV, nV)
-    return np.linalg.solve(mass_matrix(qb, mt), xdot[nV:] - dM @ V)
+    dRdt = (sb @ _omega_rows_gradient(qb, mt).reshape(nq, 3 * nV)).reshape(3, nV)
+    w = V[3:6]
+    MdV = dRdt.T @ w  # the omega columns
+    MdV[3:6] = MdV[3:6] + dRdt @ V - dRdt[:, 3:6] @ w  # the omega rows, block (omega, omega) once
+    return np.linalg.solve(mass_matrix(qb, mt), xdot[nV:] - MdV)
+
+
+def rk4_steps(t, x, u, env, mt, h, n):
+    """``n`` classical Runge-Kutta steps of size ``h`` with constant u and env.
+
+    In the compiled namespace this runs the whole sub-stepping loop in one
+    call, so the aircraft tensors cross the Python/numba boundary once per
+    sensor period instead of four times per step.
+    """
+    for _ in range(n):
+        k1 = rhs(t, x, u, env, mt)
+        k2 = rhs(t + 0.5 * h, x + 0.5 * h * k1, u, env, mt)
+        k3 = rhs(t + 0.5 * h, x + 0.5 * h * k2, u, env, mt)
+        k4 = rhs(t + h, x + h * k3, u, env, mt)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        t = t + h
+    return x
 
 
 _COMPILED = None
-_KERNEL_FUNCTIONS = ("euler_dcm", "_cross", "mass_matrix", "kinetic_gradient", "_loads", "euler_rates",
-                     "generalized_forces", "rhs", "velocities", "rhs_quasi_rigid", "rhs_restrained", "accelerations")
+_KERNEL_FUNCTIONS = ("euler_dcm", "_cross", "_omega_rows", "_omega_rows_gradient", "mass_matrix", "kinetic_gradient", "_loads", "euler_rates",
+                     "generalized_forces", "rhs", "velocities", "rhs_quasi_rigid", "rhs_restrained", "accelerations", "rk4_steps")
 
 
 def compiled():

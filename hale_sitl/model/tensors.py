@@ -45,10 +45,14 @@ class ModelTensors(NamedTuple):
     K_t: np.ndarray  # (2nt, 2nt) [N m/rad]
     D_b: np.ndarray
     D_t: np.ndarray
-    # mass matrix polynomial (Eq. 7)
+    # mass matrix polynomial (Eq. 7).  M(q) differs from M0 only in the rows
+    # and columns of omega (Eq. 5: q enters v_bar only through (r + U q)~ C_i omega),
+    # so only the omega rows R(q) = M[3:6, :] are stored as a polynomial:
+    # R(q) = M0[3:6] + q_j Rq1_j + 1/2 q_j q_k Rq2_jk
     M0: np.ndarray  # (nV, nV)
-    M1: np.ndarray  # (2nb, nV*nV)
-    M2: np.ndarray  # (2nb*2nb, nV*nV) symmetrised: d2M/dq_j dq_k
+    Rq1: np.ndarray  # (2nb, 3*nV)
+    Rq2: np.ndarray  # (2nb*2nb, 3*nV): d2R/dq_j dq_k
+    dRq2: np.ndarray  # (2nb*3*nV, 2nb): Rq2 arranged so that (dRq2 @ q)[j] = sum_k Rq2_jk q_k
     # gravity (Eq. 22): F_g = m g_b, M_g = (s0 + S1 q) x g_b, Q_g = GQ g_b, Theta_g = GT g_b
     mass_kg: float
     s0: np.ndarray  # (3,)
@@ -220,8 +224,8 @@ def _mass_polynomial(ac, shapes, layout, pts):
 
 def _check_mass_matrix(ac: Aircraft, M0: np.ndarray, layout: StateLayout):
     """Every mode must carry kinetic energy, or V = M^-1 p is meaningless."""
-    lam = np.linalg.eigvalsh(M0)
-    if lam[0] <= 1e-9 * lam[-1]:
+    lam = np.linalg.eigvalsh(M0[6:, 6:])  # the elastic block; the rigid one is m and J
+    if lam.size and lam[0] <= 1e-9 * lam[-1]:
         raise AircraftError(
             f"{ac.source}: the mass matrix is singular (condition {lam[-1] / max(lam[0], 1e-300):.3g}) for "
             f"{layout.nb} bending and {layout.nt} torsion modes: wing.stations.mass_kg_m or "
@@ -296,6 +300,15 @@ def build_tensors(ac: Aircraft, layout: StateLayout) -> ModelTensors:
     pts = mass_points(ac)
     M0, M1, M2 = _mass_polynomial(ac, shapes, layout, pts)
     _check_mass_matrix(ac, M0, layout)
+    nq, nV = 2 * nb, layout.n_velocity
+    w = layout.V_omega
+    M1f, M2f = M1.reshape(nq, nV, nV), M2.reshape(nq * nq, nV, nV)
+    mask = np.ones((nV, nV), bool)
+    mask[w, :] = mask[:, w] = False
+    assert np.all(M1f[:, mask] == 0) and np.all(M2f[:, mask] == 0), "M(q) varies outside the omega rows"
+    Rq1 = np.ascontiguousarray(M1f[:, w, :].reshape(nq, 3 * nV))
+    Rq2 = np.ascontiguousarray(M2f[:, w, :].reshape(nq * nq, 3 * nV))
+    dRq2 = np.ascontiguousarray(Rq2.reshape(nq, nq, 3 * nV).transpose(0, 2, 1).reshape(nq * 3 * nV, nq))
 
     # gravity, Eq. (22): sums over the point masses
     Cs = {RIGHT: ac.C_r, LEFT: ac.C_l, BODY: np.eye(3)}
@@ -328,7 +341,7 @@ def build_tensors(ac: Aircraft, layout: StateLayout) -> ModelTensors:
     return ModelTensors(
         nb2=2 * nb, nt2=2 * nt, nV=layout.n_velocity,
         K_b=K_b, K_t=K_t, D_b=c * K_b, D_t=c * K_t,
-        M0=M0, M1=M1, M2=M2,
+        M0=M0, Rq1=Rq1, Rq2=Rq2, dRq2=dRq2,
         mass_kg=float(pts.m.sum()), s0=s0, S1=S1, GQ=GQ, GT=GT,
         Cx=np.ascontiguousarray(C_all[:, 0, :]), Cy=np.ascontiguousarray(C_all[:, 1, :]),
         Cz=np.ascontiguousarray(C_all[:, 2, :]),
