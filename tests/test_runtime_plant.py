@@ -172,3 +172,27 @@ def test_cli_sigterm_closes_the_logs(tmp_path):
     truth = read_truth(log / "truth.npz")
     assert truth["t"][-1] > 1.0 and np.all(np.diff(truth["t"]) > 0)
     assert (log / "plant.tlog").exists() and not (log / "truth.f64").exists()
+
+
+def test_physics_rate_keeps_the_fastest_mode_s_damping(fa):
+    # RK4 at the plant's step applied to every mode of the linearised model:
+    # the decay rate ln|R(lambda h)| / h must match Re(lambda) within 2 % for
+    # the fastest (lightly damped) aeroelastic modes, and stay stable.
+    plant = make_plant(QUIET, fa=fa)
+    x0, u, env, mt, k = plant.x, plant.trim.u0, plant.env, fa.tensors, plant.kernel
+    n = x0.size
+    J = np.zeros((n, n))
+    for i in range(n):
+        d = 1e-6 * max(1.0, abs(x0[i]))
+        xp, xm = x0.copy(), x0.copy()
+        xp[i] += d
+        xm[i] -= d
+        J[:, i] = (k.rhs(0.0, xp, u, env, mt) - k.rhs(0.0, xm, u, env, mt)) / (2 * d)
+    lam = np.linalg.eigvals(J)
+    fast = lam[np.abs(lam) > 0.5 * np.abs(lam).max()]
+    h = plant.h
+    z = fast * h
+    R = 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24
+    assert np.all(np.abs(R) < 1.0)
+    np.testing.assert_allclose(np.log(np.abs(R)) / h, fast.real, rtol=0.02)
+    assert plant.config.physics_rate_hz == 500.0 and plant.config.physics_rate_hz % plant.config.sensor_rate_hz == 0

@@ -12,14 +12,16 @@ steps of ``h``):
 4. divergence checks (:class:`DivergenceError`);
 5. sensors read the state at the end of the period.
 
-Physics rate.  The fastest mode of the linearised complete model at the
-default trim is the second bending/torsion pair at ~129 rad/s (20.6 Hz,
-damping ratio ~8e-4).  With RK4, |lambda h| = 0.26 at h = 2 ms: per step the
-amplitude error is (w h)^6 / 144 ~ 2e-6, i.e. a numerical damping ratio
-~1e-5, about 1 % of the (tiny) physical damping of that mode, and the phase
-error is negligible.  At 250 Hz (|lambda h| = 0.52) the numerical damping
-would be a third of the physical one.  So the default physics rate is
-500 Hz: two RK4 steps per 250 Hz sensor period.
+Physics rate.  The fastest modes of the linearised complete model at the
+default trim are the second bending/torsion pairs: 129 rad/s (damping ratio
+8e-4) with the draft aircraft data, 114 rad/s (2.7e-3) with the calibrated
+data.  RK4 adds numerical damping: the decay rate ln|R(lambda h)|/h of the
+RK4 amplification factor R exceeds Re(lambda) by 0.15 % (calibrated) .. 1 %
+(draft) at h = 2 ms, but by 5 % .. 31 % at h = 4 ms.  The design rule is
+"numerical damping below 2 % of the physical damping of every mode"
+(checked in tests/test_runtime_plant.py), so the default physics rate is
+500 Hz: two RK4 steps per 250 Hz sensor period (|lambda h| ~ 0.25, far
+inside RK4's stability limit 2.8).
 
 Divergence bounds (checked every sensor period):
 
