@@ -93,6 +93,7 @@ class ActuatorModel:
         self.command = self.normalise(self.u)
         """Last accepted (clamped) normalised command."""
         self.counters = ClampCounters()
+        self._h = None
 
     def normalise(self, u) -> np.ndarray:
         """Inputs of Eq. (43) -> normalised command (inverse of the scaling)."""
@@ -123,8 +124,10 @@ class ActuatorModel:
 
     def advance(self, h_s: float) -> np.ndarray:
         """Move the inputs one physics step ``h_s`` [s] towards the target."""
-        with np.errstate(divide="ignore", over="ignore"):
-            k = np.where(self.tau > 0, -np.expm1(-h_s / np.maximum(self.tau, 1e-300)), 1.0)
-        du = np.clip(k * (self.target - self.u), -self.rate * h_s, self.rate * h_s)
+        if h_s != self._h:
+            with np.errstate(divide="ignore", over="ignore"):
+                self._k = np.where(self.tau > 0, -np.expm1(-h_s / np.maximum(self.tau, 1e-300)), 1.0)
+            self._h, self._dmax = h_s, self.rate * h_s
+        du = np.clip(self._k * (self.target - self.u), -self._dmax, self._dmax)
         self.u = self.u + du
         return self.u
