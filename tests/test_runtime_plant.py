@@ -158,7 +158,8 @@ def test_parameters_take_effect(fa):
     assert plant.env[3] == 10.0
 
 
-def test_cli_sigterm_closes_the_logs(tmp_path):
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 0), (signal.SIGINT, 130)])
+def test_cli_signals_close_the_logs(tmp_path, sig, code):
     log = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "hale_sitl.cli_plant", "plant", "--realtime", "--speed-factor", "2",
                              "--log-dir", str(log)], stderr=subprocess.PIPE, text=True)
@@ -166,9 +167,9 @@ def test_cli_sigterm_closes_the_logs(tmp_path):
     while time.monotonic() < deadline and not (log / "truth.f64").exists():
         time.sleep(0.1)
     time.sleep(2.0)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 0, err
+    assert proc.returncode == code, err
     truth = read_truth(log / "truth.npz")
     assert truth["t"][-1] > 1.0 and np.all(np.diff(truth["t"]) > 0)
     assert (log / "plant.tlog").exists() and not (log / "truth.f64").exists()
