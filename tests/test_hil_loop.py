@@ -93,7 +93,8 @@ def px4_client(url, out_path, trim, duration_s, doublet=False, bad_packets=False
     c.close()
 
 
-def fly(tmp_path, name, fa, duration_s, *, transport="tcpin", noise=False, doublet=False, bad_packets=False, seed=1):
+def fly(tmp_path, name, fa, duration_s, *, transport="tcpin", noise=False, doublet=False, bad_packets=False, seed=1,
+        mode="lockstep"):
     """One lockstep flight; returns (client record, truth log, plant, hil)."""
     log_dir = tmp_path / name
     plant = make_plant(PlantConfig(sensors=SensorConfig(noise=noise), seed=seed), log_dir=log_dir, fa=fa)
@@ -106,7 +107,9 @@ def fly(tmp_path, name, fa, duration_s, *, transport="tcpin", noise=False, doubl
         target=px4_client, args=(url, str(out), [float(v) for v in plant.trim_command], duration_s, doublet, bad_packets))
     proc.start()
     try:
-        loop = RunLoop(plant, "lockstep", hil=hil, connect_timeout_s=20.0, stall_timeout_s=10.0)
+        loop = RunLoop(plant, mode, hil=hil, connect_timeout_s=20.0, stall_timeout_s=10.0)
+        if mode == "realtime":  # start when the autopilot is there, as in lockstep
+            loop.wait_for_autopilot()
         stats = loop.run(duration_s)
     finally:
         plant.close()
@@ -301,3 +304,15 @@ def test_tlog_records_both_directions(flight):
     assert counts["COMMAND_LONG"] == 1 and counts["COMMAND_ACK"] == 1
     # tlog stamps are simulation time
     assert all(abs(ts - us * 1e-6) < 1e-6 for ts, us in stamps[::500])
+
+
+def test_realtime_over_hil_uses_the_newest_command(tmp_path, fa):
+    rec, truth, plant, hil, stats = fly(tmp_path, "rt", fa, 2.0, transport="udpin", doublet=True, mode="realtime")
+    assert stats.steps == 500 and stats.wall_time_s == pytest.approx(2.0, rel=0.15)
+    assert len(rec["sensor"]) >= 490  # the client may stop listening a little early
+    ail = truth["command"][:, 4]
+    t = truth["t"]
+    # the doublet arrives with at most a few steps of delay (no lockstep)
+    on = t[np.flatnonzero(np.float32(ail) == np.float32(0.3))]
+    assert on.size and 0.4 < on[0] < 0.45 and on[-1] < 0.85
+    assert np.any(np.float32(ail[(t > 0.85) & (t < 1.2)]) == np.float32(-0.3))

@@ -151,7 +151,15 @@ class RunLoop:
                      description="Real-time mode: simulated seconds per wall second", apply=self.set_speed_factor)]
 
     # ------------------------------------------------------------ the loop
-    def _wait_for_autopilot(self) -> None:
+    def wait_for_autopilot(self) -> None:
+        """Block until the autopilot's first packet arrives on the HIL link
+        (lockstep runs call this first; real time may).
+
+        Raises
+        ------
+        LinkLostError
+            After ``connect_timeout_s``.
+        """
         hil = self.hil
         deadline = time.monotonic() + self.connect_timeout_s
         wait_client = getattr(hil.transport, "wait_for_client", None)
@@ -195,7 +203,7 @@ class RunLoop:
         dt = plant.dt
         n = int(round(duration_s / dt)) if math.isfinite(duration_s) else None
         if self.mode == "lockstep":
-            self._wait_for_autopilot()
+            self.wait_for_autopilot()
         wall0 = time.monotonic()
         anchor_wall, anchor_k = wall0, 0
         next_status = wall0
