@@ -147,7 +147,7 @@ MASS_GROUPS = ("wing", "engine", "pod1", "pod2", "fuselage", "tail", "fus_Ixx", 
 MASS_PRIORS = np.array([330.0, 15.0, 80.0, 40.0, 80.0, 45.0, 50.0, 50.0, 50.0])
 # physical bounds: the wing structure with its solar cells is at least ~2.5 kg/m, an engine with its
 # propeller and nacelle at least 8 kg; a fuselage pod's own inertia at most that of 300 kg at 2.5 m
-MASS_LO = np.array([180.0, 8.0, 0.0, 0.0, 20.0, 20.0, 0.0, 0.0, 0.0])
+MASS_LO = np.array([150.0, 8.0, 0.0, 0.0, 20.0, 20.0, 0.0, 0.0, 0.0])
 MASS_HI = np.array([700.0, 40.0, 300.0, 300.0, 400.0, 150.0, 2000.0, 2000.0, 2000.0])
 
 
@@ -286,6 +286,36 @@ def _paper_pairs(speed):
     return out
 
 
+def static_margin(fa, tq, env) -> float:
+    """Static margin of the quasi-rigid aircraft at its trim, in mean chords.
+
+    -(dM_cg/dalpha)/(dL/dalpha)/c_mean from the loads' derivatives with
+    respect to the body vertical velocity w (alpha = w / V).
+    """
+    from hale_sitl.model import dynamics
+
+    mt = fa.tensors
+    L = fa.layout
+    pos = np.zeros(L.n_velocity)
+    pos[L.theta] = tq.x0[3:6]
+    V = np.zeros(L.n_velocity)
+    V[L.V_v] = tq.x0[6:9]
+    dw = 1e-3
+    out = []
+    for sgn in (1.0, -1.0):
+        Vp = V.copy()
+        Vp[2] += sgn * dw
+        F, M, _, _ = dynamics.generalized_forces(pos, Vp, tq.u0, env, mt)
+        out.append((F, M))
+    dF = (out[0][0] - out[1][0]) / (2 * dw)
+    dM = (out[0][1] - out[1][1]) / (2 * dw)
+    r_cg = mt.s0 / mt.mass_kg
+    dM_cg = dM[1] - (r_cg[2] * dF[0] - r_cg[0] * dF[2])
+    st = fa.aircraft.wing.stations
+    c_mean = np.trapezoid(st.chord_m, st.y_m) / fa.aircraft.wing.half_length_m
+    return float(-dM_cg / (-dF[2]) / c_mean)
+
+
 def evaluate(p, EI, GJ, detail=False):
     mu, achieved, mass_res = solve_masses(p)
     d = aircraft_dict(p, mu, EI, GJ)
@@ -305,10 +335,10 @@ def evaluate(p, EI, GJ, detail=False):
             return np.full(_n_res(), 1e3)
         L = fa.layout
         qr, xr = tc.x0[L.q_r], tc.x0[L.xi_r]
-        res.append([(tq.pitch_rad - t2["pitch_rad"][i]) / 0.005,
+        res.append([(tq.pitch_rad - t2["pitch_rad"][i]) / 0.002,
                     (tq.thrust_per_engine_N / t2["thrust_per_engine_N"][i] - 1) / 0.05,
                     (tq.elevator_hat / t2["elevator_hat"][i] - 1) / 0.05,
-                    (tc.pitch_rad - t1["pitch_rad"][i]) / 0.005,
+                    (tc.pitch_rad - t1["pitch_rad"][i]) / 0.002,
                     (tc.thrust_per_engine_N / t1["thrust_per_engine_N"][i] - 1) / 0.05,
                     (tc.elevator_hat / t1["elevator_hat"][i] - 1) / 0.05,
                     (qr[0] - t1["q_r_m"][i][0]) / 0.1, (qr[1] - t1["q_r_m"][i][1]) / 0.02,
@@ -339,9 +369,15 @@ def evaluate(p, EI, GJ, detail=False):
             if detail:
                 raise RuntimeError(f"fewer than 3 oscillatory restrained pairs at {V} m/s: {lam_sorted}")
             return np.full(_n_res(), 1e3)
-        res.append([(ours_slow_sum / paper_slow_sum - 1) / 0.1, (ours_prod / paper_prod - 1) / 0.1])
+        res.append([(ours_slow_sum / paper_slow_sum - 1) / 0.5, (ours_prod / paper_prod - 1) / 0.5])
         for zo, zp in zip(rest, paper_rest):
             res.append([(abs(zo) / abs(zp) - 1) / 0.02, (zo.real - zp.real) / (0.1 * abs(zp.real) + 0.05)])
+        # design requirement (not a fit to Table 4): the aircraft is statically stable in pitch,
+        # static margin >= 0.10 mean aerodynamic chords
+        sm = static_margin(fa, tq, env)
+        res.append([max(0.0, 0.10 - sm) / 0.01])
+        out["static_margin"] = out.get("static_margin", {})
+        out["static_margin"][V] = sm
         out["trim"][V] = (tq, tc)
         out["restrained"][V] = (lam_sorted, ours_slow_sum, paper_slow_sum, rest, paper_rest)
     prior = [PRIOR_WEIGHT * 5 * (p[q.name] - q.prior) / (q.hi - q.lo) for q in PARAMS]
@@ -358,7 +394,7 @@ _N = None
 
 
 def _n_res():
-    return 7 + len(SPEEDS) * (10 + 2 + 6) + len(PARAMS)
+    return 7 + len(SPEEDS) * (10 + 2 + 6 + 1) + len(PARAMS)
 
 
 # ------------------------------------------------------------------ output
@@ -404,6 +440,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--max-nfev", type=int, default=60)
     ap.add_argument("--out", type=Path, default=ROOT / "hale_sitl" / "data" / "shampo.toml")
+    ap.add_argument("--start", type=Path, help="start from a previous run's docs/calibration_params.json")
     args = ap.parse_args(argv)
     K_b = np.array(PAPER["structure"]["K_bending_N_per_m"])
     K_t = np.array(PAPER["structure"]["K_torsion_Nm_per_rad"])
@@ -413,10 +450,13 @@ def main(argv=None):
     lo = np.array([q.lo for q in PARAMS])
     hi = np.array([q.hi for q in PARAMS])
     x0 = np.array([q.prior for q in PARAMS])
+    if args.start:
+        prev = json.loads(args.start.read_text())["params"]
+        x0 = np.clip([prev.get(q.name, q.prior) for q in PARAMS], lo, hi)
     to_p = lambda x: dict(zip(names, x))  # noqa: E731
     t0 = time.time()
     sol = least_squares(lambda x: evaluate(to_p(x), EI, GJ), x0, bounds=(lo, hi), x_scale=(hi - lo) / 10,
-                        diff_step=1e-3, max_nfev=args.max_nfev, verbose=1)
+                        diff_step=1e-4, max_nfev=args.max_nfev, xtol=1e-10, ftol=1e-8, verbose=1)
     print(f"calibration: {time.time() - t0:.1f} s, cost {sol.cost:.3f}", file=sys.stderr)
     p = to_p(sol.x)
     out = evaluate(p, EI, GJ, detail=True)

@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 ZERO_TOL = 1e-7
 
@@ -61,7 +60,7 @@ def sort_eigenvalues(lam: np.ndarray, scale: float = 1.0) -> np.ndarray:
 
 def eigen_table(A: np.ndarray, labels=None, lam=None) -> list[Mode]:
     """Sorted modes of A (``lam`` may pass precomputed eigenvalues, aligned with ``labels``)."""
-    lam = scipy.linalg.eigvals(A) if lam is None else lam
+    lam = np.linalg.eigvals(A) if lam is None else lam
     scale = max(1.0, float(np.max(np.abs(lam))))
     lam_t = _tidy(lam, scale)
     order = _order(lam_t)
@@ -76,7 +75,7 @@ def eigen_table(A: np.ndarray, labels=None, lam=None) -> list[Mode]:
 
 def label_quasi_rigid(A: np.ndarray) -> list[Mode]:
     """Eigen table of A_O (state [X,Y,Z, phi,theta,psi, u,v,w, p,q,r]) with mode names."""
-    lam, vec = scipy.linalg.eig(A)
+    lam, vec = np.linalg.eig(A)
     scale = max(1.0, float(np.max(np.abs(lam))))
     lam = _tidy(lam, scale)
     lat_idx = [1, 3, 5, 7, 9, 11]  # Y, phi, psi, v, p, r

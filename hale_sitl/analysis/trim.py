@@ -14,8 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
-
 from .derivatives import jacobian_complex_step
 
 from ..model import dynamics
@@ -75,9 +73,29 @@ def _force_scale(mt, speed_m_s, env) -> float:
     return mt.mass_kg * env[2] + 0.5 * env[0] * speed_m_s**2 * area
 
 
-def _check(sol, scale, what, speed):
-    if not sol.success or not np.all(np.isfinite(sol.x)):
-        raise TrimError(f"{what} trim at {speed} m/s did not converge: {sol.message}")
+def _newton(resid, w, what: str, max_iter: int = 50) -> np.ndarray:
+    """Newton's method with exact (complex-step) Jacobians and a backtracking line search."""
+    r = resid(w)
+    for _ in range(max_iter):
+        if np.max(np.abs(r)) < 1e-12:
+            break
+        J = jacobian_complex_step(resid, w)
+        try:
+            dw = np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError as exc:
+            raise TrimError(f"{what}: singular trim Jacobian") from exc
+        step = 1.0
+        while step > 1e-4:
+            r_new = resid(w + step * dw)
+            if np.all(np.isfinite(r_new)) and np.linalg.norm(r_new) < np.linalg.norm(r):
+                break
+            step /= 2
+        else:
+            break  # no further progress: the residual check decides
+        w, r = w + step * dw, r_new
+    if not np.all(np.isfinite(w)):
+        raise TrimError(f"{what} diverged")
+    return w
 
 
 def trim_quasi_rigid(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray) -> Trim:
@@ -87,7 +105,7 @@ def trim_quasi_rigid(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray) ->
 
     def state(w):
         th = w[0]
-        y = np.zeros(12)
+        y = np.zeros(12, dtype=np.result_type(w, 1.0))
         y[QR_THETA] = [0.0, th, 0.0]
         y[QR_V] = speed_m_s * np.array([np.cos(th), 0.0, np.sin(th)])
         return y
@@ -97,11 +115,9 @@ def trim_quasi_rigid(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray) ->
         pd = mt.M_rigid @ yd[6:12]  # momentum rates, [N, N m]
         return np.array([pd[0], pd[2], pd[4]]) / weight
 
-    sol = least_squares(resid, np.array([0.0, 0.01 * weight / 8.0, -0.2]), x_scale=[0.05, 50.0, 0.1],
-                        xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200)
-    _check(sol, weight, "quasi-rigid", speed_m_s)
-    th, T, de = sol.x
-    y0 = state(sol.x)
+    w = _newton(resid, np.array([0.0, 0.01 * weight / 8.0, -0.2]), f"quasi-rigid trim at {speed_m_s} m/s")
+    th, T, de = w
+    y0 = state(w)
     u0 = _inputs(T, de)
     yd = dynamics.rhs_quasi_rigid(0.0, y0, u0, env, mt)
     res = float(np.max(np.abs(mt.M_rigid @ yd[6:12])))
@@ -142,27 +158,7 @@ def trim_complete(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray,
     w = np.concatenate([[guess.pitch_rad, guess.thrust_per_engine_N, guess.elevator_hat], np.zeros(ne)])
     Ke = np.block([[mt.K_b, np.zeros((mt.nb2, mt.nt2))], [np.zeros((mt.nt2, mt.nb2)), mt.K_t]])
     w[3:] = np.linalg.solve(Ke, rates(w)[6:])  # static deflection under the rigid trim loads
-    # Newton's method with exact (complex-step) Jacobians and a backtracking line search
-    r = resid(w)
-    for _ in range(50):
-        if np.max(np.abs(r)) < 1e-12:
-            break
-        J = jacobian_complex_step(resid, w)
-        try:
-            dw = np.linalg.solve(J, -r)
-        except np.linalg.LinAlgError as exc:
-            raise TrimError(f"complete trim at {speed_m_s} m/s: singular trim Jacobian") from exc
-        step = 1.0
-        while step > 1e-4:
-            r_new = resid(w + step * dw)
-            if np.all(np.isfinite(r_new)) and np.linalg.norm(r_new) < np.linalg.norm(r):
-                break
-            step /= 2
-        else:
-            break
-        w, r = w + step * dw, r_new
-    if not np.all(np.isfinite(w)):
-        raise TrimError(f"complete trim at {speed_m_s} m/s diverged")
+    w = _newton(resid, w, f"complete trim at {speed_m_s} m/s")
     x0 = state(w)
     u0 = _inputs(w[1], w[2])
     res = float(np.max(np.abs(rates(w))))

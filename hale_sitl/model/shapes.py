@@ -25,18 +25,19 @@ positive K_12 of Eq. (46).
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import brentq
 
 
 def cantilever_roots(n: int) -> np.ndarray:
     """First ``n`` roots b_j l of cos(x) cosh(x) = -1 (dimensionless)."""
-    roots = []
-    for j in range(1, n + 1):
-        guess = (2 * j - 1) * np.pi / 2
-        # Root lies within (guess - 0.5, guess + 0.5); use the well-scaled
-        # form cos(x) + 1/cosh(x) = 0.
-        roots.append(brentq(lambda x: np.cos(x) + 1.0 / np.cosh(x), guess - 0.6, guess + 0.6, xtol=1e-14))
-    return np.array(roots)
+    # Newton on the well-scaled form cos(x) + 1/cosh(x) = 0 from x = (2j - 1) pi / 2,
+    # within 0.3 of each root (1.8751, 4.6941, 7.8548, ...)
+    x = (2 * np.arange(1, n + 1) - 1) * np.pi / 2
+    x[:1] = 1.8751  # the first root is farther from its asymptote
+    for _ in range(50):
+        f = np.cos(x) + 1.0 / np.cosh(x)
+        df = -np.sin(x) - np.tanh(x) / np.cosh(x)
+        x = x - f / df
+    return x
 
 
 class ModeShapes:
