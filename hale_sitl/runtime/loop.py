@@ -171,6 +171,8 @@ class RunLoop:
             if wait_client is not None:
                 wait_client(0.05)
             hil.poll(0.05)
+            if self.gcs is not None:  # the ground station sees the vehicle meanwhile
+                self.gcs.update(self.plant.time_s, 0.0)
 
     def _send(self, out: PlantOutput) -> int:
         hil, t = self.hil, out.time_s
@@ -194,6 +196,8 @@ class RunLoop:
                 raise LinkLostError(f"lockstep: no HIL_ACTUATOR_CONTROLS answering t = {out.time_s:.3f} s "
                                     f"within {self.stall_timeout_s} s")
             self.stats.lockstep_resends += 1
+            if self.gcs is not None:
+                self.gcs.update(out.time_s, 0.0)
             t_us = self._send(out)
         raise LinkLostError("lockstep: wait loop exhausted")
 
