@@ -118,7 +118,11 @@ def test_divergence_stops_with_a_message_and_the_truth_log_is_readable(fa, tmp_p
     plant.run(0.4)
     L = fa.layout
     plant.x = plant.x.copy()
-    plant.x[L.p_v] *= 0.2  # 10 m/s: below half the stall speed at 18 km
+    # stall speed at 18 km by hand: sqrt(2 m g / (rho S C_Lmax)), C_Lmax = 1.4
+    st = fa.aircraft.wing.stations
+    area = 2 * float(np.sum(np.diff(st.y_m) * (st.chord_m[1:] + st.chord_m[:-1]) / 2))
+    v_stall = math.sqrt(2 * fa.tensors.mass_kg * 9.80665 / (plant.air.density_kg_m3 * area * 1.4))
+    plant.x[L.p_v] *= 0.3 * v_stall / 50.0  # well below half the stall speed
     with pytest.raises(DivergenceError, match="airspeed .* below 0.5 x stall speed"):
         plant.step()
     partial = read_truth(tmp_path)  # before close: the raw chunks are readable
