@@ -275,31 +275,41 @@ def accelerations(x, xdot, mt):
     sb = V[6:6 + nq]
     dRdt = (sb @ _omega_rows_gradient(qb, mt).reshape(nq, 3 * nV)).reshape(3, nV)
     w = V[3:6]
-    MdV = dRdt.T @ w  # the omega columns
-    MdV[3:6] = MdV[3:6] + dRdt @ V - dRdt[:, 3:6] @ w  # the omega rows, block (omega, omega) once
+    MdV = w[0] * dRdt[0] + w[1] * dRdt[1] + w[2] * dRdt[2]  # the omega columns: dRdt^T w
+    Rww = dRdt[:, 3] * w[0] + dRdt[:, 4] * w[1] + dRdt[:, 5] * w[2]
+    MdV[3:6] = MdV[3:6] + dRdt @ V - Rww  # the omega rows, block (omega, omega) once
     return np.linalg.solve(mass_matrix(qb, mt), xdot[nV:] - MdV)
 
 
-def rk4_steps(t, x, u, env, mt, h, n):
+def rk4_trajectory(t, x, u, env, mt, h, n):
     """``n`` classical Runge-Kutta steps of size ``h`` with constant u and env.
 
-    In the compiled namespace this runs the whole sub-stepping loop in one
-    call, so the aircraft tensors cross the Python/numba boundary once per
-    sensor period instead of four times per step.
+    Returns the (n, len(x)) states after each step.  In the compiled
+    namespace the whole sub-stepping loop is one call, so the aircraft
+    tensors cross the Python/numba boundary once per sensor period instead
+    of four times per physics step.
     """
-    for _ in range(n):
+    out = np.empty((n, x.shape[0]))
+    for i in range(n):
         k1 = rhs(t, x, u, env, mt)
         k2 = rhs(t + 0.5 * h, x + 0.5 * h * k1, u, env, mt)
         k3 = rhs(t + 0.5 * h, x + 0.5 * h * k2, u, env, mt)
         k4 = rhs(t + h, x + h * k3, u, env, mt)
         x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         t = t + h
-    return x
+        out[i] = x
+    return out
+
+
+def motion(t, x, u, env, mt):
+    """(x_dot, V, V_dot) at one state: what the sensors need, in one call."""
+    xdot = rhs(t, x, u, env, mt)
+    return xdot, velocities(x, mt), accelerations(x, xdot, mt)
 
 
 _COMPILED = None
 _KERNEL_FUNCTIONS = ("euler_dcm", "_cross", "_omega_rows", "_omega_rows_gradient", "mass_matrix", "kinetic_gradient", "_loads", "euler_rates",
-                     "generalized_forces", "rhs", "velocities", "rhs_quasi_rigid", "rhs_restrained", "accelerations", "rk4_steps")
+                     "generalized_forces", "rhs", "velocities", "rhs_quasi_rigid", "rhs_restrained", "accelerations", "rk4_trajectory", "motion")
 
 
 def compiled():

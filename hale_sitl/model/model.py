@@ -52,12 +52,15 @@ class FlexibleAircraft:
         return dynamics.mass_matrix(np.asarray(qb, float), self.tensors)
 
     # --- derived outputs
+    @cached_property
+    def _tip_shapes(self):
+        l = self.aircraft.wing.half_length_m
+        return self.shapes.bending([l])[0], self.shapes.torsion([l])[0]
+
     def tip_values(self, x) -> dict:
         """Tip deflection [m, + down] and nose-up tip twist [rad] of both half-wings."""
         L = self.layout
-        l = self.aircraft.wing.half_length_m
-        Ut = self.shapes.bending([l])[0]
-        Pt = self.shapes.torsion([l])[0]
+        Ut, Pt = self._tip_shapes
         return {
             "tip_deflection_r_m": float(Ut @ x[L.q_r]),
             "tip_deflection_l_m": float(Ut @ x[L.q_l]),

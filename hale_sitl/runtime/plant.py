@@ -251,15 +251,6 @@ class Plant:
         x = self.x if x is None else x
         return self.origin.alt_m - float(x[self.layout.R.start + 2])
 
-    def _rk4(self, t, x, u, h):
-        f, env, mt = self.kernel.rhs, self.env, self.fa.tensors
-        k1 = f(t, x, u, env, mt)
-        k2 = f(t + 0.5 * h, x + 0.5 * h * k1, u, env, mt)
-        k3 = f(t + 0.5 * h, x + 0.5 * h * k2, u, env, mt)
-        k4 = f(t + h, x + h * k3, u, env, mt)
-        self.counters.rhs_calls += 4
-        return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
     def step(self, command=None) -> PlantOutput:
         """Advance one sensor period under a normalised command.
 
@@ -279,18 +270,22 @@ class Plant:
             act.set_command(command)
         x, t = self.x, self.time_s
         n = self.config.substeps
+        # actuators advance once per sensor period (zero-order hold over the
+        # sub-steps); the sub-steps run in one compiled call
+        u = act.advance(self.dt)
+        try:
+            traj = self.kernel.rk4_trajectory(t, x, u, self.env, self.fa.tensors, self.h, n)
+        except (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError) as e:
+            # the compiled solve refuses non-finite or singular matrices
+            traj = np.full((n, x.size), np.nan)
+            self._diverged_in_kernel = f"{type(e).__name__}: {e}"
+        self.counters.rhs_calls += 4 * n
+        self.counters.physics_steps += n
         for i in range(n):
-            u = act.advance(self.h)
-            try:
-                x = self._rk4(t, x, u, self.h)
-            except (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError) as e:
-                # the compiled solve refuses non-finite or singular matrices
-                x = np.full_like(x, np.nan)
-                self._diverged_in_kernel = f"{type(e).__name__}: {e}"
-            self.counters.physics_steps += 1
-            t = (self.step_index * n + i + 1) * self.h  # no accumulated round-off
+            t_i = (self.step_index * n + i + 1) * self.h  # no accumulated round-off
             if self.recorder is not None:
-                self.recorder.append(t, x, u, act.command)
+                self.recorder.append(t_i, traj[i], u, act.command)
+        x, t = traj[-1], t_i
         self.x, self.time_s = x, t
         self.step_index += 1
         self.counters.steps += 1
@@ -350,9 +345,8 @@ class Plant:
         x, t, k = self.x, self.time_s, self.kernel
         mt = self.fa.tensors
         u = self.actuators.u
-        V, tips, _air = self._cache
-        xdot = k.rhs(t, x, u, self.env, mt)
-        V_dot = k.accelerations(x, xdot, mt)
+        _V, tips, _air = self._cache
+        xdot, V, V_dot = k.motion(t, x, u, self.env, mt)
         self.counters.rhs_calls += 1
         s = self.sensors
         kin = s.kinematics(t, x, V, V_dot, self.g, self.wind_ned)
