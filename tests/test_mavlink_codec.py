@@ -146,11 +146,14 @@ def test_channel_map_pwm_round_trip():
     assert cmd.source == "SERVO_OUTPUT_RAW" and not cmd.lockstep
 
 
-def test_channel_decoding_clips_and_flags():
+def test_channel_decoding_keeps_raw_values_and_flags():
+    # the decoder passes what the autopilot sent; the plant's actuator model clamps and counts
     raw = [1.5, -0.5, np.nan, 0.3, 2.0, -3.0, 0.1] + [0.0] * 9
     msg = wire(mavlink.MAVLink_hil_actuator_controls_message(5000, raw, 0, 1))
     cmd = channels.decode_hil_actuator_controls(msg)
-    np.testing.assert_allclose(cmd.controls[:7], [1.0, 0.0, 0.0, 0.3, 1.0, -1.0, 0.1], rtol=1e-6)
+    np.testing.assert_allclose(cmd.controls[:7], raw[:7], rtol=1e-6)
+    np.testing.assert_allclose(channels.clip_controls(cmd.controls)[:7], [1.0, 0.0, 0.0, 0.3, 1.0, -1.0, 0.1],
+                               rtol=1e-6)
     assert cmd.lockstep and cmd.time_s == pytest.approx(0.005)
     msg0 = wire(mavlink.MAVLink_hil_actuator_controls_message(5000, [0.0] * 16, 0, 0))
     assert not channels.decode_hil_actuator_controls(msg0).lockstep

@@ -85,6 +85,18 @@ def clip_controls(controls) -> np.ndarray:
     return np.clip(out, lower, 1.0)
 
 
+def pad_controls(controls) -> np.ndarray:
+    """Pad/truncate to 16 channels, values untouched (NaN and out-of-range kept).
+
+    Decoded commands keep what the autopilot sent: the plant's actuator model
+    is the one place that clamps them and counts every clamped value.
+    """
+    out = np.zeros(N_CONTROLS)
+    values = np.asarray(controls, dtype=float).ravel()[:N_CONTROLS]
+    out[: values.size] = values
+    return out
+
+
 def decode_hil_actuator_controls(msg) -> ActuatorCommand:
     """``HIL_ACTUATOR_CONTROLS`` -> :class:`ActuatorCommand`.
 
@@ -95,7 +107,7 @@ def decode_hil_actuator_controls(msg) -> ActuatorCommand:
     """
     return ActuatorCommand(
         time_s=msg.time_usec * 1e-6,
-        controls=clip_controls(msg.controls),
+        controls=pad_controls(msg.controls),
         lockstep=bool(msg.flags & LOCKSTEP_FLAG),
         source="HIL_ACTUATOR_CONTROLS",
     )
@@ -115,7 +127,7 @@ def controls_from_pwm(pwm_us) -> np.ndarray:
     surface = (pwm - PWM_SURFACE_CENTER_US) / PWM_SURFACE_HALF_RANGE_US
     values = np.where(_IS_THRUST, motor, surface)
     values[unused] = 0.0
-    return clip_controls(values)
+    return values
 
 
 def pwm_from_controls(controls) -> list[int]:
