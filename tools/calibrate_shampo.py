@@ -145,9 +145,9 @@ PARAMS = [
 PRIOR_WEIGHT = 0.02
 MASS_GROUPS = ("wing", "engine", "pod1", "pod2", "fuselage", "tail", "fus_Ixx", "fus_Iyy", "fus_Izz")
 MASS_PRIORS = np.array([330.0, 15.0, 80.0, 40.0, 80.0, 45.0, 50.0, 50.0, 50.0])
-# physical bounds: the wing structure with its solar cells is at least ~2.5 kg/m, an engine with its
-# propeller and nacelle at least 8 kg; a fuselage pod's own inertia at most that of 300 kg at 2.5 m
-MASS_LO = np.array([150.0, 8.0, 0.0, 0.0, 20.0, 20.0, 0.0, 0.0, 0.0])
+# physical bounds: the wing structure with its solar cells is at least ~0.7 kg/m^2 (Helios: ~0.6),
+# an engine with its propeller and nacelle at least 5 kg; a fuselage pod's own inertia at most that of 300 kg at 2.5 m
+MASS_LO = np.array([100.0, 5.0, 0.0, 0.0, 20.0, 20.0, 0.0, 0.0, 0.0])
 MASS_HI = np.array([700.0, 40.0, 300.0, 300.0, 400.0, 150.0, 2000.0, 2000.0, 2000.0])
 
 
@@ -321,7 +321,7 @@ def evaluate(p, EI, GJ, detail=False):
     d = aircraft_dict(p, mu, EI, GJ)
     fa = FlexibleAircraft.build(parse_aircraft(d, "calibration"))
     env = environment_vector(PAPER["flight_condition"]["altitude_m"])
-    res = [300.0 * mass_res]
+    res = [1000.0 * mass_res]
     out = {"mass": (mu, achieved), "trim": {}, "restrained": {}}
     t1, t2 = PAPER["trim_complete"], PAPER["trim_quasi_rigid"]
     for i, V in enumerate(SPEEDS):
@@ -375,7 +375,7 @@ def evaluate(p, EI, GJ, detail=False):
         # design requirement (not a fit to Table 4): the aircraft is statically stable in pitch,
         # static margin >= 0.10 mean aerodynamic chords
         sm = static_margin(fa, tq, env)
-        res.append([max(0.0, 0.10 - sm) / 0.01])
+        res.append([max(0.0, 0.10 - sm) / 0.003])
         out["static_margin"] = out.get("static_margin", {})
         out["static_margin"][V] = sm
         out["trim"][V] = (tq, tc)
