@@ -89,14 +89,16 @@ def test_unreadable_and_malformed_files(tmp_path):
         load_aircraft(f)
 
 
-def test_massless_wing_is_refused():
+def test_wing_of_lumped_masses_only_is_refused():
+    """Two lumped masses per half-wing cannot give four modes inertia: M is singular."""
     d = bundled_dict()
     st = d["wing"]["stations"]
-    st["mass_kg_m"] = [1e-9] * len(st["y_m"])
-    st["torsional_inertia_kg_m"] = [1e-12] * len(st["y_m"])
+    st["mass_kg_m"] = [1e-12] * len(st["y_m"])
+    st["torsional_inertia_kg_m"] = [1e-15] * len(st["y_m"])
     st["cg_offset_m"] = [0.0] * len(st["y_m"])
-    d["point_mass"] = [pm for pm in d["point_mass"] if pm["on"] == "body"]
     for e in d["engine"]:
         e["mass_kg"] = 0.0
+    d["point_mass"] = [pm for pm in d["point_mass"] if pm["on"] == "body"] + [
+        {"name": "pod", "mass_kg": 50.0, "position_m": [0.3, 10.0, 0.0], "on": "wing"}]
     with pytest.raises(AircraftError, match="mass matrix is singular"):
         FlexibleAircraft.build(parse_aircraft(d, "bad.toml"))

@@ -13,16 +13,20 @@ from hale_sitl.model.aircraft import parse_aircraft
 from hale_sitl.model.model import FlexibleAircraft
 
 
-def uniform_wing(cg_offset_m: float, GJ: float) -> FlexibleAircraft:
+def uniform_wing(cg_offset_m: float, GJ: float, ac_offset_m: float = 0.1) -> FlexibleAircraft:
     """The bundled aircraft with a uniform wing, its mass axis offset from the elastic axis."""
     data = tomllib.loads(resources.files("hale_sitl.data").joinpath("shampo.toml").read_text())
     d = copy.deepcopy(data)
     st = d["wing"]["stations"]
     n = len(st["y_m"])
     for k, v in dict(mass_kg_m=4.0, cg_offset_m=cg_offset_m, torsional_inertia_kg_m=2.0, EI_Nm2=2.0e6, GJ_Nm2=GJ,
-                     chord_m=2.2, ac_offset_m=0.1, CL0=0.5, CLalpha=5.5, CD0=0.01, CDalpha=0.05,
+                     chord_m=2.2, ac_offset_m=ac_offset_m, CL0=0.5, CLalpha=5.5, CD0=0.01, CDalpha=0.05,
                      Cm_ac=-0.1).items():
         st[k] = [v] * n
+    # a truly uniform wing: no pods or engine masses on it (the bundled ones change with calibration)
+    d["point_mass"] = [pm for pm in d["point_mass"] if pm["on"] == "body"]
+    for e in d["engine"]:
+        e["mass_kg"] = 0.0
     return FlexibleAircraft.build(parse_aircraft(d))
 
 
@@ -35,7 +39,8 @@ def _max_osc_real(A, omega_min=1.0):
 # Candidate uniform wings, mass axis aft of the elastic axis; the first whose restrained flutter speed
 # lies in a moderate range is used (the rest of the aircraft comes from the bundled file, which is
 # still being calibrated, so the test picks its wing instead of hard-coding one).
-CANDIDATES = [(-0.1, 3.0e5), (-0.2, 1.0e6), (-0.1, 1.0e6), (-0.2, 3.0e6), (-0.3, 3.0e6), (-0.05, 3.0e5)]
+CANDIDATES = [(-0.1, 3.0e5), (-0.2, 1.0e6), (-0.1, 1.0e6), (-0.2, 3.0e6), (-0.3, 3.0e6), (-0.05, 3.0e5),
+              (0.0, 1.0e7), (0.0, 3.0e7)]
 
 
 @pytest.fixture(scope="module")
@@ -97,8 +102,11 @@ def test_critical_real_part_changes_sign_within_the_tolerance(model):
 
 
 def test_no_flutter_is_reported_as_none_with_the_reason():
-    """A very stiff wing: no elastic crossing below Mach 0.9 / the trim limit, reported as such."""
-    fa = uniform_wing(0.0, 3.0e7)
+    """A very stiff wing with its elastic axis ahead of the quarter chord and the centre of mass on it:
+    no elastic crossing below Mach 0.9 / the trim limit, reported as such.  (With the quarter chord
+    ahead of the elastic axis, quasi-steady strips let a torsion mode drive the bending modes above
+    their resonance into negative damping, so even a stiff wing flutters; see docs/model.md.)"""
+    fa = uniform_wing(0.0, 3.0e7, ac_offset_m=-0.1)
     found = flutter.find_flutter(flutter.FlutterProblem(fa, 18000.0, "restrained"), coarse_step=20.0)
     assert found.result is None
     assert "Mach" in found.stopped_by or "trim" in found.stopped_by
