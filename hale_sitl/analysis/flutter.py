@@ -204,7 +204,7 @@ class FlutterProblem:
                         reason=f"trim pitch {w[0]:.2f} rad beyond {self.pitch_max} rad "
                                "(no stall in the strip aerodynamics: not a usable level flight)")
         u0 = _inputs(w[1], w[2])
-        warn = trim_mod._limits(self.fa, w[1], w[2])
+        warn = trim_mod.limit_warnings(self.fa, w[1], w[2])
         if self.model == "complete":
             x0 = self._complete_state(V, w)
             A = jacobian_central(lambda x: self.k.rhs(0.0, x, u0, self.env, self.mt), x0, self.x_scale, rel=1e-6)

@@ -56,7 +56,7 @@ def _inputs(thrust, elevator) -> np.ndarray:
     return u
 
 
-def _limits(fa: FlexibleAircraft, thrust: float, elevator: float) -> tuple[str, ...]:
+def limit_warnings(fa: FlexibleAircraft, thrust: float, elevator: float) -> tuple[str, ...]:
     ac = fa.aircraft
     out = []
     tmax = min(e.max_thrust_N for e in ac.engines)
@@ -123,7 +123,7 @@ def trim_quasi_rigid(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray) ->
     res = float(np.max(np.abs(mt.M_rigid @ yd[6:12])))
     if res > 1e-6 * weight:
         raise TrimError(f"no quasi-rigid trim at {speed_m_s} m/s (residual {res:.3g})")
-    warn = _limits(fa, T, de) + (("negative thrust: the aircraft must glide or brake",) if T < 0 else ())
+    warn = limit_warnings(fa, T, de) + (("negative thrust: the aircraft must glide or brake",) if T < 0 else ())
     return Trim("quasi_rigid", speed_m_s, env, th, T, de, y0, u0, res, warn)
 
 
@@ -164,5 +164,5 @@ def trim_complete(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray,
     res = float(np.max(np.abs(rates(w))))
     if res > 1e-6 * weight:
         raise TrimError(f"no complete-model trim at {speed_m_s} m/s (residual {res:.3g})")
-    warn = _limits(fa, w[1], w[2]) + (("negative thrust",) if w[1] < 0 else ())
+    warn = limit_warnings(fa, w[1], w[2]) + (("negative thrust",) if w[1] < 0 else ())
     return Trim("complete", speed_m_s, env, w[0], w[1], w[2], x0, u0, res, warn)
