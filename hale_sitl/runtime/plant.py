@@ -204,6 +204,9 @@ class Plant:
         self._sl_theta, self._sl_v = self.layout.theta, self.layout.V_v
         if recorder is not None:
             recorder.append(0.0, self.x, self.actuators.u, self.actuators.command)
+        # compile (or load from numba's cache) the integrator now, before any autopilot
+        # connects: a first compile takes tens of seconds, longer than PX4 waits for sensors
+        self.kernel.rk4_trajectory(0.0, self.x, self.actuators.u, self.env, mt, self.h, 1)
         self._check()
         self.output = self._measure()
 
