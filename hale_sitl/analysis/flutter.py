@@ -56,12 +56,7 @@ class _Kernels:
     """rhs functions: numba-compiled when possible, numpy otherwise (same code)."""
 
     def __init__(self, use_numba: bool = True):
-        ns = dynamics
-        if use_numba:
-            try:
-                ns = dynamics.compiled()
-            except Exception:  # pragma: no cover - numba missing
-                ns = dynamics
+        ns = dynamics.compiled() if use_numba else dynamics  # numba is a dependency
         self.rhs = ns.rhs
         self.rhs_qr = ns.rhs_quasi_rigid
         self.rhs_r = ns.rhs_restrained

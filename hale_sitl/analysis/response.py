@@ -28,14 +28,8 @@ from .trim import Trim
 
 
 def _kernel():
-    """The compiled kernel when numba is available (same code), else plain numpy."""
-    try:
-        return dynamics.compiled().rhs
-    except Exception as exc:  # numba missing or failing: the numpy kernel is the same physics
-        import warnings
-
-        warnings.warn(f"numba kernel unavailable ({exc}); using the numpy kernel")
-        return dynamics.rhs
+    """The compiled kernel (the same code as ``dynamics.rhs``)."""
+    return dynamics.compiled().rhs
 
 
 @dataclass
