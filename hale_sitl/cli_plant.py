@@ -205,11 +205,10 @@ def _controls16(controls7):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="hale-sitl-plant")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_subcommands(sub)
-    args = parser.parse_args(argv)
-    return args.func(args)
+    """Standalone entry: the same subcommands through the main ``hale-sitl`` parser."""
+    from .cli import main as cli_main
+
+    return cli_main(argv)
 
 
 if __name__ == "__main__":

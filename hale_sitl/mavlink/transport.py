@@ -146,6 +146,26 @@ class Transport:
         self.close()
 
 
+def _datagrams(sock, wait_s):
+    """Up to MAX_READS_PER_RECV datagrams (data, address) waiting on a UDP socket.
+
+    Waits at most ``wait_s`` for the first; an ICMP error from an earlier send
+    (port unreachable) is skipped, never raised.
+    """
+    ready, _, _ = select.select([sock], [], [], wait_s)
+    if not ready:
+        return []
+    out = []
+    for _ in range(MAX_READS_PER_RECV):
+        try:
+            out.append(sock.recvfrom(MAX_DATAGRAM))
+        except (BlockingIOError, InterruptedError):
+            break
+        except ConnectionError:
+            continue
+    return out
+
+
 class UdpServerTransport(Transport):
     """``udpin``: bind HOST:PORT, answer every peer that has sent to us
     (at most 16; the least recently heard is forgotten first)."""
@@ -159,17 +179,8 @@ class UdpServerTransport(Transport):
         self._parser = FrameParser(self.counters)
 
     def _read(self, wait_s):
-        ready, _, _ = select.select([self._sock], [], [], wait_s)
-        if not ready:
-            return []
         chunks = []
-        for _ in range(MAX_READS_PER_RECV):
-            try:
-                data, addr = self._sock.recvfrom(MAX_DATAGRAM)
-            except (BlockingIOError, InterruptedError):
-                break
-            except ConnectionError:  # ICMP error from an earlier send
-                continue
+        for data, addr in _datagrams(self._sock, wait_s):
             self._peers.pop(addr, None)
             self._peers[addr] = True
             while len(self._peers) > MAX_UDP_PEERS:
@@ -209,20 +220,8 @@ class UdpClientTransport(Transport):
         self._parser = FrameParser(self.counters)
 
     def _read(self, wait_s):
-        ready, _, _ = select.select([self._sock], [], [], wait_s)
-        if not ready:
-            return []
-        chunks = []
-        for _ in range(MAX_READS_PER_RECV):
-            try:
-                data, addr = self._sock.recvfrom(MAX_DATAGRAM)
-            except (BlockingIOError, InterruptedError):
-                break
-            except ConnectionError:  # port unreachable from an earlier send
-                continue
-            if addr[1] == self._remote[1]:
-                chunks.append((self._parser, data, False))
-        return chunks
+        return [(self._parser, data, False) for data, addr in _datagrams(self._sock, wait_s)
+                if addr[1] == self._remote[1]]
 
     def _send_bytes(self, data):
         try:
