@@ -132,6 +132,23 @@ def main():
             "The calibration requires a pitch static margin of at least 0.10 mean chords (quasi-rigid, at trim):",
             "", "| V [m/s] | static margin [mean chords] |", "|---|---|"]
     out += [f"| {V:g} | {sm:.3f} |" for V, sm in zip(t1["speed_m_s"], sms)]
+    # -- modal convergence
+    out += ["", "## Modal convergence (a warning for users)", "",
+            "Trim at 50 m/s with more Galerkin modes than the paper's two (same aircraft file):", "",
+            "| bending, torsion modes | tip deflection [m] | tip twist [rad] | θ0 [rad] |", "|---|---|---|---|"]
+    env50 = environment_vector(PAPER["flight_condition"]["altitude_m"])
+    for nb, nt in ((1, 1), (2, 2), (3, 3), (4, 4), (6, 6)):
+        fam = FlexibleAircraft.build(ac, nb, nt)
+        tcm = trim_complete(fam, 50.0, env50)
+        tips = fam.tip_values(tcm.x0)
+        out.append(f"| {nb}, {nt} | {tips['tip_deflection_r_m']:.3f} | {tips['tip_twist_r_rad']:.4f} | "
+                   f"{tcm.pitch_rad:.4f} |")
+    out += ["", "The EI and GJ that reproduce Eq. (46) exactly fall steeply from the root (EI by a factor of",
+            f"{st.EI_Nm2[0] / st.EI_Nm2[-1]:.0f}, GJ by {st.GJ_Nm2[0] / st.GJ_Nm2[-1]:.0f}), and the uniform-beam",
+            "shape functions of Eqs. (44)-(45) describe such a wing poorly: two modes, as in the paper and by",
+            "default here, are far from converged (the static tip deflection grows by about half with more modes).",
+            "The paper's analyses are two-mode analyses, and so are ours by default; use `--modes` to see",
+            "what the truncation costs.", ""]
     # -- assumptions
     params = json.loads((ROOT / "docs" / "calibration_params.json").read_text())
     out += ["", "## Assumptions: the invented data", "",

@@ -55,11 +55,11 @@ def to_json(a: Analysis, fa: FlexibleAircraft) -> dict:
                 "elevator_hat": tc.elevator_hat,
                 "q_r": tc.x0[L.q_r].tolist(), "q_l": tc.x0[L.q_l].tolist(),
                 "xi_r": tc.x0[L.xi_r].tolist(), "xi_l": tc.x0[L.xi_l].tolist(),
-                "residual": tc.residual,
+                "residual": tc.residual, "warnings": list(tc.warnings),
             },
             "quasi_rigid": {
                 "pitch_rad": tq.pitch_rad, "thrust_per_engine_N": tq.thrust_per_engine_N,
-                "elevator_hat": tq.elevator_hat, "residual": tq.residual,
+                "elevator_hat": tq.elevator_hat, "residual": tq.residual, "warnings": list(tq.warnings),
             },
         },
         "eigenvalues": {k: eig(v) for k, v in a.modes.items()},

@@ -56,9 +56,17 @@ def _inputs(thrust, elevator) -> np.ndarray:
     return u
 
 
-def limit_warnings(fa: FlexibleAircraft, thrust: float, elevator: float) -> tuple[str, ...]:
+# beyond this pitch (= wing incidence in level flight) linear lift without stall is no longer a model
+LINEAR_LIFT_LIMIT_RAD = 0.26  # ~15 deg
+
+
+def limit_warnings(fa: FlexibleAircraft, thrust: float, elevator: float, pitch: float | None = None) -> tuple[str, ...]:
+    """Why a mathematically valid trim may not be a flyable one."""
     ac = fa.aircraft
     out = []
+    if pitch is not None and abs(pitch) > LINEAR_LIFT_LIMIT_RAD:
+        out.append(f"pitch {np.degrees(pitch):.1f} deg: beyond the linear-lift range of the strip aerodynamics "
+                   "(the model has no stall)")
     tmax = min(e.max_thrust_N for e in ac.engines)
     if thrust > tmax:
         out.append(f"thrust {thrust:.1f} N per engine exceeds the engines' {tmax:.0f} N")
@@ -123,7 +131,7 @@ def trim_quasi_rigid(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray) ->
     res = float(np.max(np.abs(mt.M_rigid @ yd[6:12])))
     if res > 1e-6 * weight:
         raise TrimError(f"no quasi-rigid trim at {speed_m_s} m/s (residual {res:.3g})")
-    warn = limit_warnings(fa, T, de) + (("negative thrust: the aircraft must glide or brake",) if T < 0 else ())
+    warn = limit_warnings(fa, T, de, th) + (("negative thrust: the aircraft must glide or brake",) if T < 0 else ())
     return Trim("quasi_rigid", speed_m_s, env, th, T, de, y0, u0, res, warn)
 
 
@@ -164,5 +172,5 @@ def trim_complete(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray,
     res = float(np.max(np.abs(rates(w))))
     if res > 1e-6 * weight:
         raise TrimError(f"no complete-model trim at {speed_m_s} m/s (residual {res:.3g})")
-    warn = limit_warnings(fa, w[1], w[2]) + (("negative thrust",) if w[1] < 0 else ())
+    warn = limit_warnings(fa, w[1], w[2], w[0]) + (("negative thrust",) if w[1] < 0 else ())
     return Trim("complete", speed_m_s, env, w[0], w[1], w[2], x0, u0, res, warn)

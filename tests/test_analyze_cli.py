@@ -1,0 +1,50 @@
+"""``hale-sitl analyze`` as a user runs it: the JSON contract, the tables, bad input."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "hale_sitl.cli", "analyze", *args], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_json_document_follows_the_schema_and_the_physics():
+    r = run("--speed", "50", "--json")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)  # exactly one JSON document on stdout
+    assert doc["speed_m_s"] == 50.0 and doc["altitude_m"] == 18000.0 and doc["aircraft"]
+    c, q = doc["trim"]["complete"], doc["trim"]["quasi_rigid"]
+    for key in ("pitch_rad", "thrust_per_engine_N", "elevator_hat", "q_r", "q_l", "xi_r", "xi_l", "residual"):
+        assert key in c
+    assert {"pitch_rad", "thrust_per_engine_N", "elevator_hat", "residual"} <= set(q)
+    assert c["q_r"] == c["q_l"] and c["xi_r"] == c["xi_l"]  # symmetric flight, mirror-symmetric coordinates
+    # level flight: eight engines' thrust balances the drag, a positive force of the order of L/D
+    assert 0 < 8 * c["thrust_per_engine_N"] < 919.5 * 9.80665 / 10
+    ev = doc["eigenvalues"]
+    assert len(ev["complete"]) == 28 and len(ev["quasi_rigid"]) == 12 and len(ev["restrained"]) == 16
+    lam = np.array([complex(*z) for z in ev["complete"]])
+    assert np.sum(np.abs(lam) < 1e-9) == 4  # X, Y, Z, psi
+    # eigenvalues of a real matrix come in conjugate pairs
+    for key in ev:
+        z = np.array([complex(*v) for v in ev[key]])
+        np.testing.assert_allclose(np.sort_complex(z), np.sort_complex(np.conj(z)), atol=1e-9)
+
+
+def test_tables_and_mode_count_option():
+    r = run("--modes", "3,2")
+    assert r.returncode == 0, r.stderr
+    assert "Complete model (32 states" in r.stdout and "Quasi-rigid model (12 states" in r.stdout
+    assert "phugoid" in r.stdout and "Dutch roll" in r.stdout
+
+
+def test_bad_aircraft_file_is_a_clear_error(tmp_path):
+    f = tmp_path / "bad.toml"
+    f.write_text('name = "x"\n[wing]\nhalf_length_m = -3\n')
+    r = run("--aircraft", str(f))
+    assert r.returncode == 2
+    assert "bad.toml" in r.stderr and "wing.half_length_m must be > 0" in r.stderr
+    assert "Traceback" not in r.stderr
