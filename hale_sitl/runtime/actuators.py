@@ -12,7 +12,8 @@ dhat_a = c_a * wing.aileron_max, dhat_e = c_e * horizontal_tail.control_max,
 dhat_r = c_r * vertical_tail.control_max.
 
 Each input follows its target through a first-order lag with a rate limit,
-integrated exactly (zero-order hold) over each physics step h::
+integrated exactly (zero-order hold) over each step h it is advanced by (the
+plant advances it once per sensor period)::
 
     y <- y + clip((1 - exp(-h / tau)) (target - y), -rate h, +rate h)
 

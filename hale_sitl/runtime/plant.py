@@ -5,8 +5,9 @@ Order of one :meth:`Plant.step` (one sensor period, ``substeps`` physics
 steps of ``h``):
 
 1. the command is clamped and held by the actuators (:mod:`.actuators`);
-2. for each physics step: actuators advance by h (zero-order hold), one
-   classical RK4 step of Eq. (2) with the compiled kernel, a truth-log row;
+2. the actuators advance by one sensor period; their output is held over the
+   ``substeps`` classical RK4 steps of Eq. (2), which run in one compiled
+   call (``dynamics.rk4_trajectory``); a truth-log row per physics step;
 3. the environment (ISA density and speed of sound at the new altitude, the
    wind) is updated -- once per sensor period;
 4. divergence checks (:class:`DivergenceError`);
