@@ -168,8 +168,10 @@ def main(argv=None) -> int:
             for j in range(i, 2):
                 led.add("Eq. 46", f"{nm}[{i + 1},{j + 1}]", pub[i][j], ours[i, j])
     md.append(led.table("Eq. 46"))
-    md.append("\n" + paper["structure"]["note"] + " Sign of K12 here: "
-              f"{'negative' if Kb[0, 1] < 0 else 'positive'} (bending modes as in `hale_sitl/model/shapes.py`).\n")
+    md.append("\nConvention used here: bending modes are Eq. (44) normalised to a unit tip value (U_j(l) = +1),"
+              " torsion modes as printed in Eq. (45); with it a smooth root-heavy EI and GJ reproduce Eq. (46)"
+              " exactly, and Eqs. (46)-(47) and Table 5 agree with each other (docs/calibration.md). Sign of K12"
+              f" here: {'negative' if Kb[0, 1] < 0 else 'positive'}.\n")
 
     # -------- Eq. 47
     md.append("\n## Mass, Eq. (47) (constant parts of M_rigid = [[m I, S^T], [S, J]])\n")
