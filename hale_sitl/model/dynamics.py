@@ -49,10 +49,60 @@ def _cross(a, b):
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
+def _matvec(A, x):
+    """A @ x for the small matrices of the kernel, without a BLAS call per product."""
+    n, m = A.shape
+    out = np.zeros(n) + 0.0 * x[0] if m else np.zeros(n)
+    for i in range(n):
+        acc = out[i]
+        for j in range(m):
+            acc += A[i, j] * x[j]
+        out[i] = acc
+    return out
+
+
+def _solve_spd(M, b):
+    """M^-1 b for the symmetric positive definite mass matrix: LDL^T, no pivoting.
+
+    Without conjugation, so the same code solves the complex-symmetric matrices
+    of the complex step.  A non-positive pivot (a singular M or a non-finite
+    state) raises ZeroDivisionError... or gives non-finite numbers, which the
+    callers check.
+    """
+    n = M.shape[0]
+    L = M * 1.0  # a copy, of the right type
+    d = np.zeros(n) + 0.0 * M[0, 0]
+    for j in range(n):
+        dj = L[j, j]
+        for k in range(j):
+            dj -= L[j, k] * L[j, k] * d[k]
+        d[j] = dj
+        for i in range(j + 1, n):
+            lij = L[i, j]
+            for k in range(j):
+                lij -= L[i, k] * L[j, k] * d[k]
+            L[i, j] = lij / dj
+    y = b * 1.0
+    for i in range(n):
+        for k in range(i):
+            y[i] -= L[i, k] * y[k]
+    for i in range(n):
+        y[i] = y[i] / d[i]
+    for i in range(n - 1, -1, -1):
+        for k in range(i + 1, n):
+            y[i] -= L[k, i] * y[k]
+    return y
+
+
 def _omega_rows(qb, mt):
     """R(q) = M(q)[3:6, :], the only rows of M that depend on q (3, nV)."""
-    qq = np.outer(qb, qb).ravel()
-    return mt.M0[3:6, :] + ((qb @ mt.Rq1) + 0.5 * (qq @ mt.Rq2)).reshape(3, mt.nV)
+    nq, nV = mt.nb2, mt.nV
+    R = mt.M0[3:6, :].ravel() + 0.0 * qb[0] if nq else mt.M0[3:6, :].ravel() * 1.0
+    for j in range(nq):
+        R += qb[j] * mt.Rq1[j]
+        for k in range(nq):
+            R += (0.5 * qb[j] * qb[k]) * mt.Rq2[j * nq + k]
+    return R.reshape(3, nV)
 
 
 def _omega_rows_gradient(qb, mt):
@@ -168,10 +218,10 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     # --- gravity, Eq. (22): g in body axes is the third column of C times g
     g_b = C[:, 2] * g
     F = F + mt.mass_kg * g_b
-    s = mt.s0 + mt.S1 @ qb  # first moment of the deformed aircraft
+    s = mt.s0 + _matvec(mt.S1, qb)  # first moment of the deformed aircraft
     M = M + _cross(s, g_b)
-    Q = Q + mt.GQ @ g_b
-    Th = Th + mt.GT @ g_b
+    Q = Q + _matvec(mt.GQ, g_b)
+    Th = Th + _matvec(mt.GT, g_b)
     return F, M, Q, Th
 
 
@@ -198,27 +248,27 @@ def rhs(t, x, u, env, mt):
     p = x[nV:]
     qb = pos[6:6 + nb2]
     xi = pos[6 + nb2:]
-    V = np.linalg.solve(mass_matrix(qb, mt), p)  # Eq. (10)
+    V = _solve_spd(mass_matrix(qb, mt), p)  # Eq. (10)
     v_b, omega_b = V[0:3], V[3:6]
     sb, eta = V[6:6 + nb2], V[6 + nb2:]
     C = euler_dcm(pos[3], pos[4], pos[5])
     F, M, Q, Th = _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt)
     p_v, rho_w = p[0:3], p[3:6]
     return np.concatenate((
-        C.T @ v_b,  # R_dot = C^T v
+        _matvec(C.T, v_b),  # R_dot = C^T v
         euler_rates(pos[3], pos[4], omega_b),  # theta_dot = E^-1 omega
         V[6:],  # q_dot = s, xi_dot = eta
         -_cross(omega_b, p_v) + F,
         -_cross(v_b, p_v) - _cross(omega_b, rho_w) + M,
-        kinetic_gradient(qb, V, mt) - mt.K_b @ qb - mt.D_b @ sb + Q,
-        -mt.K_t @ xi - mt.D_t @ eta + Th,
+        kinetic_gradient(qb, V, mt) - _matvec(mt.K_b, qb) - _matvec(mt.D_b, sb) + Q,
+        -_matvec(mt.K_t, xi) - _matvec(mt.D_t, eta) + Th,
     ))
 
 
 def velocities(x, mt):
     """V = M(q)^-1 p, Eq. (10)."""
     nV = mt.nV
-    return np.linalg.solve(mass_matrix(x[6:6 + mt.nb2], mt), x[nV:])
+    return _solve_spd(mass_matrix(x[6:6 + mt.nb2], mt), x[nV:])
 
 
 def momenta(pos, V, mt):
@@ -278,7 +328,7 @@ def accelerations(x, xdot, mt):
     MdV = w[0] * dRdt[0] + w[1] * dRdt[1] + w[2] * dRdt[2]  # the omega columns: dRdt^T w
     Rww = dRdt[:, 3] * w[0] + dRdt[:, 4] * w[1] + dRdt[:, 5] * w[2]
     MdV[3:6] = MdV[3:6] + dRdt @ V - Rww  # the omega rows, block (omega, omega) once
-    return np.linalg.solve(mass_matrix(qb, mt), xdot[nV:] - MdV)
+    return _solve_spd(mass_matrix(qb, mt), xdot[nV:] - MdV)
 
 
 def rk4_trajectory(t, x, u, env, mt, h, n):
@@ -308,7 +358,7 @@ def motion(t, x, u, env, mt):
 
 
 _COMPILED = None
-_KERNEL_FUNCTIONS = ("euler_dcm", "_cross", "_omega_rows", "_omega_rows_gradient", "mass_matrix", "kinetic_gradient", "_loads", "euler_rates",
+_KERNEL_FUNCTIONS = ("euler_dcm", "_cross", "_matvec", "_solve_spd", "_omega_rows", "_omega_rows_gradient", "mass_matrix", "kinetic_gradient", "_loads", "euler_rates",
                      "generalized_forces", "rhs", "velocities", "rhs_quasi_rigid", "rhs_restrained", "accelerations", "rk4_trajectory", "motion")
 
 
