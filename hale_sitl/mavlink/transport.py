@@ -166,7 +166,21 @@ def _datagrams(sock, wait_s):
     return out
 
 
-class UdpServerTransport(Transport):
+class _UdpTransport(Transport):
+    """What both UDP transports share: one socket."""
+
+    _sock: socket.socket
+
+    @property
+    def local_address(self):
+        return self._sock.getsockname()
+
+    def close(self):
+        super().close()
+        self._sock.close()
+
+
+class UdpServerTransport(_UdpTransport):
     """``udpin``: bind HOST:PORT, answer every peer that has sent to us
     (at most 16; the least recently heard is forgotten first)."""
 
@@ -196,19 +210,12 @@ class UdpServerTransport(Transport):
                 self.counters.send_errors += 1
 
     @property
-    def local_address(self):
-        return self._sock.getsockname()
-
-    @property
     def peers(self):
         return list(self._peers)
 
-    def close(self):
-        super().close()
-        self._sock.close()
 
 
-class UdpClientTransport(Transport):
+class UdpClientTransport(_UdpTransport):
     """``udpout``: send to HOST:PORT; receive only from it."""
 
     def __init__(self, host: str, port: int, **kwargs) -> None:
@@ -230,16 +237,9 @@ class UdpClientTransport(Transport):
             self.counters.send_errors += 1
 
     @property
-    def local_address(self):
-        return self._sock.getsockname()
-
-    @property
     def peers(self):
         return [self._remote]
 
-    def close(self):
-        super().close()
-        self._sock.close()
 
 
 class TcpServerTransport(Transport):
