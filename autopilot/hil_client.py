@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as M
 
-from hale_sitl.mavlink import channels, codec, elastic
+from hale_sitl.mavlink import channels, codec, elastic, wingsens
 from hale_sitl.mavlink.streams import StreamScheduler
 from hale_sitl.mavlink.transport import open_link
 
@@ -37,6 +37,10 @@ class Frame:
     gps: object | None
     state_age_s: float = 0.0
     elastic_age_s: float = 0.0
+    wing: object | None = None
+    """Wing sensor readings (WINGSENS) of the same period, None if none came."""
+    wing_layout: int = -1
+    """Layout id the plant sent with them (CRC-24 of the channel names)."""
 
 
 class HilClient:
@@ -66,6 +70,9 @@ class HilClient:
         self._last_request_wall = -1e9
         self._decoder = elastic.ElasticDecoder()
         self.state = self.elastic = self.gps = None
+        self._wing = None  # (time_usec, layout, readings) of the newest WINGSENS
+        self.malformed = 0
+        """Messages dropped as malformed (e.g. a WINGSENS with an impossible channel count)."""
         self._gps_fresh = None
         self.frames = 0
         self.plant_heartbeats = 0
@@ -89,6 +96,10 @@ class HilClient:
         self._send(M.MAVLink_heartbeat_message(M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_GENERIC, base,
                                                self.custom_mode, status, 3))
 
+    def forget_acks(self) -> None:
+        """Ask again for every rate in :attr:`requests` (after adding some)."""
+        self._acked = {i for i in self._acked if i in self.requests and self.request_results.get(i) == 0}
+
     def _request_rates(self) -> None:
         now = time.monotonic()
         if now - self._last_request_wall < REQUEST_RETRY_S:
@@ -109,6 +120,14 @@ class HilClient:
             if kind == "HIL_STATE_QUATERNION":
                 self.state = codec.decode_hil_state_quaternion(msg)
             elif kind == "DEBUG_FLOAT_ARRAY":
+                if wingsens.is_wingsens(msg):
+                    try:
+                        _t, lay, values = wingsens.decode_wingsens(msg)
+                    except ValueError:
+                        self.malformed += 1
+                        continue
+                    self._wing = (msg.time_usec, lay, values)
+                    continue
                 sample = self._decoder.feed(msg)
                 if sample is not None:
                     self.elastic = sample
@@ -119,9 +138,12 @@ class HilClient:
                 self.time_s = msg.time_usec * 1e-6
                 if self._heartbeat.due(self.time_s):
                     self.heartbeat(armed=armed, critical=critical)
+                w = self._wing
+                fresh = w is not None and w[0] == msg.time_usec
                 frames.append(Frame(msg.time_usec, imu, self.state, self.elastic, self._gps_fresh,
                                     self.time_s - self.state.time_s if self.state is not None else 0.0,
-                                    self.time_s - self.elastic.time_s if self.elastic is not None else 0.0))
+                                    self.time_s - self.elastic.time_s if self.elastic is not None else 0.0,
+                                    w[2] if fresh else None, w[1] if fresh else -1))
                 self._gps_fresh = None
                 self.frames += 1
                 self.last_frame_wall = time.monotonic()

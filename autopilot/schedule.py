@@ -272,6 +272,8 @@ class GainSchedule:
         self._z0 = stack(z0)
         self._u0 = stack(u0)
         self._G = {f: stack(g) for f, g in gains.items()}
+        self.estimator = self._read_estimator(top, designs) if "estimator" in top.v else None
+        """The Kalman filter designed beside the LQR (:class:`EstimatorSchedule`), None if absent."""
         # slopes between neighbouring designs, per metre per second (empty for one design)
         dv = np.diff(self.speeds_m_s)
         self._dz0 = np.diff(self._z0, axis=0) / dv[:, None]
@@ -280,6 +282,30 @@ class GainSchedule:
         # the points at the design speeds themselves: returned as they are (read-only views)
         self._at_design = {f: [OperatingPoint(speeds[k], self._z0[k], self._u0[k], self._G[f][k], pitch[k])
                                for k in range(len(speeds))] for f in FEEDBACKS}
+
+    def _read_estimator(self, top: _Doc, designs: _Doc) -> "EstimatorSchedule":
+        est = top.object("estimator")
+        dt = est.number("dt_s", gt=0.0)
+        states = est.names("state_names")
+        meas = est.names("measurement_names")
+        n_model = est.integer("n_model", ge=1)
+        wing = est.names("wing_channels")
+        N, m = len(states), len(meas)
+        if n_model > N or N - n_model != len(wing) or m < len(wing):
+            est.fail(f"sizes do not fit: {N} states ({n_model} of the model), {m} measurements, "
+                     f"{len(wing)} wing channels")
+        shapes = {"A_d": (N, N), "B_d": (N, N_INPUTS), "C": (m, N), "D": (m, N_INPUTS), "Q_d": (N, N),
+                  "R": (m, m), "K": (N, m), "P_prior": (N, N), "P_post": (N, N), "y0": (m,)}
+        per = {k: [] for k in shapes}
+        for i in range(len(designs.v)):
+            e = designs.get(i).object("estimator")
+            for k, shape in shapes.items():
+                per[k].append(e.array(k, shape))
+        R = np.array(per["R"])
+        if np.any(np.diagonal(R, axis1=1, axis2=2) <= 0):
+            est.fail("R must have a positive diagonal at every design", "designs[*].estimator.R")
+        return EstimatorSchedule(self.speeds_m_s, dt, states, meas, n_model, wing,
+                                 {k: np.array(v, dtype=float) for k, v in per.items()})
 
     # ------------------------------------------------------------ queries
     def at(self, speed_m_s: float, feedback: str = "full") -> OperatingPoint:
@@ -349,4 +375,58 @@ class GainSchedule:
                 f"{self._speeds[0]:g}..{self._speeds[-1]:g} m/s at {self.altitude_m:.0f} m)")
 
 
-__all__ = ["FEEDBACKS", "SCHEMA", "GainSchedule", "OperatingPoint", "ScheduleError"]
+@dataclass(frozen=True, eq=False)
+class FilterPoint:
+    """The Kalman filter's matrices at one speed (see hale_sitl/analysis/estimator.py)."""
+
+    speed_m_s: float
+    A_d: np.ndarray
+    B_d: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    Q_d: np.ndarray
+    R: np.ndarray
+    K: np.ndarray
+    P_prior: np.ndarray
+    P_post: np.ndarray
+    y0: np.ndarray
+
+
+class EstimatorSchedule:
+    """The steady-state Kalman filters of a gain schedule, interpolated in airspeed like the gains."""
+
+    def __init__(self, speeds, dt_s, state_names, measurement_names, n_model, wing_channels, arrays) -> None:
+        self.speeds_m_s = np.asarray(speeds, float)
+        self.dt_s = float(dt_s)
+        self.state_names = tuple(state_names)
+        self.measurement_names = tuple(measurement_names)
+        self.n_model = int(n_model)
+        self.wing_channels = tuple(wing_channels)
+        self.arrays = arrays
+        self._speeds = list(self.speeds_m_s)
+
+    def at(self, speed_m_s: float) -> FilterPoint:
+        """Matrices at ``speed_m_s``, linear in speed between designs, held beyond the ends."""
+        v = float(speed_m_s)
+        s = self._speeds
+        if not math.isfinite(v) or v <= s[0]:
+            k, w = 0, 0.0
+        elif v >= s[-1]:
+            k, w = len(s) - 1, 0.0
+        else:
+            k = bisect.bisect_right(s, v) - 1
+            w = (v - s[k]) / (s[k + 1] - s[k])
+        a = self.arrays
+        if w == 0.0:
+            return FilterPoint(s[k], *(a[n][k] for n in _FILTER_FIELDS))
+        return FilterPoint(v, *((1.0 - w) * a[n][k] + w * a[n][k + 1] for n in _FILTER_FIELDS))
+
+    def design(self, k: int) -> FilterPoint:
+        """The matrices of design ``k`` as stored."""
+        return FilterPoint(self._speeds[k], *(self.arrays[n][k] for n in _FILTER_FIELDS))
+
+
+_FILTER_FIELDS = ("A_d", "B_d", "C", "D", "Q_d", "R", "K", "P_prior", "P_post", "y0")
+
+__all__ = ["FEEDBACKS", "SCHEMA", "EstimatorSchedule", "FilterPoint", "GainSchedule", "OperatingPoint",
+           "ScheduleError"]

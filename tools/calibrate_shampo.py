@@ -271,6 +271,7 @@ def aircraft_dict(p, mu, EI, GJ, Cm_tail=0.0):
             "Cm_ac": 0.0, "rudder_max": 0.5, "n_strips": 4,
         },
     }
+    d["wing_sensor"] = [dict(w) for w in WING_SENSORS]
     # drop the pods the mass solve emptied
     d["point_mass"] = [pm for pm in d["point_mass"] if pm["mass_kg"] > 1e-6]
     return d
@@ -412,6 +413,24 @@ def _fmt_toml_value(v):
     raise TypeError(v)
 
 
+WING_SENSORS = (
+    # leading- and trailing-edge accelerometers at mid-span and near the tip (together they see bending
+    # and torsion), a strain gauge at the root; forward of the elastic axis (about the quarter chord)
+    # the LE spar is 0.3 m ahead at mid-span (chord 1.54 m) and 0.2 m at the tip (1.09 m)
+    {"name": "acc_mid_le", "kind": "accel", "y_m": 18.3, "x_m": 0.3, "white_sigma": 0.05, "bias_sigma": 0.02,
+     "bandwidth_hz": 100.0},
+    {"name": "acc_mid_te", "kind": "accel", "y_m": 18.3, "x_m": -0.8, "white_sigma": 0.05, "bias_sigma": 0.02,
+     "bandwidth_hz": 100.0},
+    {"name": "acc_tip_le", "kind": "accel", "y_m": 36.0, "x_m": 0.2, "white_sigma": 0.05, "bias_sigma": 0.02,
+     "bandwidth_hz": 100.0},
+    {"name": "acc_tip_te", "kind": "accel", "y_m": 36.0, "x_m": -0.6, "white_sigma": 0.05, "bias_sigma": 0.02,
+     "bandwidth_hz": 100.0},
+    {"name": "strain_root", "kind": "strain", "y_m": 0.0, "white_sigma": 50.0, "bias_sigma": 20.0,
+     "bandwidth_hz": 50.0},
+)
+"""The wing sensors of the bundled aircraft (noise figures as the sensor table of docs/runtime.md)."""
+
+
 def write_toml(d, path, header):
     lines = [f"# {h}" if h else "#" for h in header] + [""]
     for k in ("name", "description"):
@@ -432,6 +451,8 @@ def write_toml(d, path, header):
         lines += ["", "[[point_mass]]"] + [f"{k} = {_fmt_toml_value(v)}" for k, v in pm.items()]
     for s in ("horizontal_tail", "vertical_tail"):
         lines += ["", f"[{s}]"] + [f"{k} = {_fmt_toml_value(v)}" for k, v in d[s].items()]
+    for ws in d.get("wing_sensor", ()):
+        lines += ["", "[[wing_sensor]]"] + [f"{k} = {_fmt_toml_value(v)}" for k, v in ws.items()]
     path.write_text("\n".join(lines) + "\n")
 
 

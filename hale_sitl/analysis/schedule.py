@@ -42,6 +42,7 @@ Document layout (schema ``hale-sitl/gain-schedule/1``), see docs/autopilot.md.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -57,10 +58,12 @@ from ..model.aircraft import aircraft_fingerprint as _fingerprint
 from ..model.aircraft import load_aircraft
 from ..model.layout import INPUT_NAMES, QUASI_RIGID_STATE_NAMES
 from ..model.model import FlexibleAircraft
-from . import gains_io, linear, lqr, trim
+from . import estimator, gains_io, linear, lqr, trim
 from .eigen import sort_eigenvalues
 
 SCHEMA = gains_io.SCHEDULE_SCHEMA
+ESTIMATOR_DT_S = 1.0 / 250.0
+"""Default period of the Kalman filter: the plant's default sensor period."""
 BAND_HALF_WIDTH_M = 2000.0
 """Default half-width of the altitude band [m]: about +-30 % density in the stratosphere (module docstring)."""
 CACHE_ENV = "HALE_SITL_CACHE"
@@ -169,7 +172,7 @@ def design_document_at(d: SpeedDesign) -> dict:
 
 def design_schedule(fa: FlexibleAircraft, speeds_m_s, altitude_m: float, *, aircraft_name: str | None = None,
                     aircraft_fingerprint: str | None = None, altitude_band_m=None, state_limits: dict | None = None,
-                    input_limits: dict | None = None) -> dict:
+                    input_limits: dict | None = None, estimator_dt_s: float | None = ESTIMATOR_DT_S) -> dict:
     """A gain schedule document (schema ``hale-sitl/gain-schedule/1``), one design per speed.
 
     Parameters
@@ -186,6 +189,9 @@ def design_schedule(fa: FlexibleAircraft, speeds_m_s, altitude_m: float, *, airc
         Altitudes [m] where the gains may be used; default altitude_m -+ 2000 m.
     state_limits, input_limits : dict, optional
         Bryson maximum deviations replacing :data:`lqr.MAX_DEVIATION` / :data:`lqr.MAX_INPUT`.
+    estimator_dt_s : float or None
+        Period [s] of the Kalman filter designed beside each LQR (:mod:`.estimator`; the
+        plant's sensor period); None: no estimator in the document.
 
     Raises
     ------
@@ -201,13 +207,25 @@ def design_schedule(fa: FlexibleAircraft, speeds_m_s, altitude_m: float, *, airc
         raise ValueError(f"aircraft fingerprint must be 64 lower-case hex digits (sha256), got {fp!r}")
     env = environment_vector(altitude_m)
     l = ac.wing.half_length_m
-    designs, warnings = [], []
+    designs, warnings, observability = [], [], []
+    est_meta = None
     for v in speeds:
         d = design_at(fa, float(v), env, state_limits=state_limits, input_limits=input_limits)
         designs.append(design_document_at(d))
+        if estimator_dt_s is not None:
+            e = estimator.design_estimator(fa, d, float(estimator_dt_s))
+            designs[-1]["estimator"] = estimator.estimator_document(e)
+            observability.append({"speed_m_s": float(v), "modes": estimator.observability(e),
+                                  "sigma": estimator.estimation_sigmas(e)})
+            if est_meta is None:
+                wing = estimator.measurement_function(fa, env)[1]
+                est_meta = {"dt_s": float(estimator_dt_s), "state_names": list(e.state_names),
+                            "measurement_names": list(e.measurement_names), "n_model": e.n_model,
+                            "wing_channels": list(wing.names),
+                            "noise": dataclasses.asdict(estimator.EstimatorNoise())}
         for which, tr in (("complete", d.complete.trim), ("quasi_rigid", d.quasi_rigid.trim)):
             warnings += [{"speed_m_s": float(v), "trim": which, "message": w} for w in tr.warnings]
-    return {
+    doc = {
         "schema": SCHEMA,
         "aircraft": {"name": ac.name if aircraft_name is None else str(aircraft_name), "fingerprint": fp,
                      "mass_kg": float(fa.tensors.mass_kg), "n_bending": L.nb, "n_torsion": L.nt,
@@ -224,6 +242,9 @@ def design_schedule(fa: FlexibleAircraft, speeds_m_s, altitude_m: float, *, airc
         "designs": designs,
         "warnings": warnings,
     }
+    if est_meta is not None:
+        doc["estimator"] = {**est_meta, "observability": observability}
+    return doc
 
 
 def aircraft_fingerprint_of(fa: FlexibleAircraft) -> str:
@@ -245,7 +266,8 @@ def schedule_key(fa: FlexibleAircraft, speeds_m_s, altitude_m: float) -> str:
     key = {"schema": SCHEMA, "version": __version__, "fingerprint": aircraft_fingerprint_of(fa),
            "n_bending": fa.layout.nb, "n_torsion": fa.layout.nt, "altitude_m": float(altitude_m),
            "speeds_m_s": _speeds(speeds_m_s).tolist(), "band_half_width_m": BAND_HALF_WIDTH_M,
-           "max_deviation": lqr.MAX_DEVIATION, "max_input": lqr.MAX_INPUT, "actuators": actuator_data(fa)}
+           "max_deviation": lqr.MAX_DEVIATION, "max_input": lqr.MAX_INPUT, "actuators": actuator_data(fa),
+           "estimator_dt_s": ESTIMATOR_DT_S, "estimator_noise": dataclasses.asdict(estimator.EstimatorNoise())}
     return hashlib.sha256(json.dumps(key, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 

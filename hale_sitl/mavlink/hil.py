@@ -39,7 +39,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from hale_sitl.sensors.samples import ActuatorCommand, ElasticSample, GpsSample, ImuSample, StateTruth
 
-from . import channels, codec, elastic
+from . import channels, codec, elastic, wingsens
 from .streams import StreamScheduler
 from .tlog import TlogWriter
 from .transport import (DEFAULT_URL, TcpServerTransport, Transport, UdpClientTransport, UdpServerTransport, open_link,
@@ -89,6 +89,13 @@ class HilLink:
         Default rate of the ELASTIC message [Hz of simulation time] (50);
         None or 0: off by default.  The autopilot changes it with
         MAV_CMD_SET_MESSAGE_INTERVAL, param1 = 350.
+    truth : bool
+        False (``hale-sitl plant --no-truth``): neither HIL_STATE_QUATERNION
+        nor ELASTIC is ever sent and requests for them are denied; the
+        autopilot has what flight hardware has.
+    wing_channels : tuple of str
+        Names of the wing sensor channels (the aircraft file's order): the
+        layout id of the WINGSENS message.
     autopilot_sysid : int, optional
         The autopilot's MAVLink system id: the link is locked to it from the
         start.  Default: the link locks onto the first system that sends a
@@ -102,12 +109,15 @@ class HilLink:
                  system_id: int = 1, component_id: int = 1, tlog: TlogWriter | None = None,
                  mag_rate_hz: float | None = None, baro_rate_hz: float | None = None,
                  elastic_rate_hz: float | None = DEFAULT_ELASTIC_RATE_HZ,
-                 autopilot_sysid: int | None = None) -> None:
+                 autopilot_sysid: int | None = None, truth: bool = True,
+                 wing_channels: tuple[str, ...] = ()) -> None:
         if autopilot_sysid is not None and not (isinstance(autopilot_sysid, int) and 1 <= autopilot_sysid <= 255):
             raise ValueError(f"autopilot system id must be an integer 1..255 (got {autopilot_sysid!r})")
         if elastic_rate_hz is not None and not (math.isfinite(elastic_rate_hz) and elastic_rate_hz >= 0):
             raise ValueError(f"elastic rate must be a finite rate >= 0 Hz (got {elastic_rate_hz})")
         self.url = url
+        self.truth = bool(truth)
+        self.wing_layout = wingsens.layout_id(wing_channels)
         self.transport = transport or open_link(url, system_id=system_id, component_id=component_id, tlog=tlog)
         self.stats = HilCounters()
         self._heartbeat = StreamScheduler({M.MAVLINK_MSG_ID_HEARTBEAT: 1.0})
@@ -213,7 +223,7 @@ class HilLink:
         """Send HIL_STATE_QUATERNION if due at the interval the autopilot
         requested (off until it asks); True if sent."""
         self._tick(time_s)
-        if not self._take_due(M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, time_s):
+        if not self.truth or not self._take_due(M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, time_s):
             return False
         self._send(codec.encode_hil_state_quaternion(truth), time_s)
         return True
@@ -225,12 +235,20 @@ class HilLink:
         call, so an interval shorter than the caller's period means every
         call), or always with ``force``.  True if sent."""
         self._tick(time_s)
+        if not self.truth:
+            return False
         due = self._take_due(ELASTIC_MSG_ID, time_s)
         if not (due or force):
             return False
         for msg in elastic.encode_elastic(sample):
             self._send(msg, time_s)
         return True
+
+    def send_wing(self, time_s: float, readings) -> None:
+        """Send the wing sensors' readings (one DEBUG_FLOAT_ARRAY "WINGSENS"), every period."""
+        if readings is None or len(readings) == 0:
+            return
+        self._send(wingsens.encode_wingsens(time_s, readings, self.wing_layout), time_s)
 
     # -------------------------------------------------------- receiving
     def _foreign(self, msg) -> bool:
@@ -271,7 +289,8 @@ class HilLink:
             return
         mid = _message_id(msg.param1)
         if msg.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            ok = mid in self.streams and math.isfinite(msg.param2) and self.streams.set_interval(mid, msg.param2)
+            ok = (mid in self.streams and math.isfinite(msg.param2) and (self.truth or msg.param2 < 0)
+                  and self.streams.set_interval(mid, msg.param2))
             result = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_DENIED
         elif msg.command == M.MAV_CMD_GET_MESSAGE_INTERVAL:
             result = M.MAV_RESULT_ACCEPTED if mid in self.streams else M.MAV_RESULT_DENIED

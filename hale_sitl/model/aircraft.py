@@ -18,6 +18,8 @@ Frames and conventions (see docs/aircraft_format.md for the whole format):
 
 from __future__ import annotations
 
+import re
+
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -110,6 +112,35 @@ class Wing:
 
 
 @dataclass(frozen=True)
+class WingSensorSpec:
+    """One wing-mounted sensor of the aircraft file's ``[[wing_sensor]]`` table (docs/aircraft_format.md).
+
+    ``kind`` "accel": normal specific force [m/s^2] along the deformed section's local normal (wing z,
+    down), at spanwise station ``y_m`` of the elastic axis and ``x_m`` forward of it; "strain": bending
+    moment EI w'' [N m] at station ``y_m``.  ``side`` "both" is one sensor per half-wing (channels
+    ``NAME_r`` and ``NAME_l``, the left one the mirror image).
+    """
+
+    name: str
+    kind: str
+    side: str
+    y_m: float
+    x_m: float
+    white_sigma: float
+    """1-sigma white noise per sample, in the sensor's unit."""
+    bias_sigma: float
+    """1-sigma of the turn-on bias (drawn once per run)."""
+    bandwidth_hz: float
+    """First-order low-pass corner of the sensor and its anti-alias filter [Hz]."""
+
+    @property
+    def channels(self) -> tuple[tuple[str, str], ...]:
+        """(channel name, side 'r' | 'l') of each channel this sensor gives."""
+        sides = ("r", "l") if self.side == "both" else (self.side[0],)
+        return tuple((f"{self.name}_{s}" if self.side == "both" else self.name, s) for s in sides)
+
+
+@dataclass(frozen=True)
 class Aircraft:
     name: str
     description: str
@@ -119,6 +150,8 @@ class Aircraft:
     horizontal_tail: Surface
     vertical_tail: Surface
     source: str = ""
+    wing_sensors: tuple[WingSensorSpec, ...] = ()
+    """Wing-mounted sensors (accelerometers, strain gauges), in channel order."""
 
     @property
     def C_r(self) -> np.ndarray:
@@ -304,7 +337,8 @@ def _read_surface(r: _Reader, control: str) -> Surface:
 def parse_aircraft(data: dict, source: str = "<aircraft>") -> Aircraft:
     """Build and validate an :class:`Aircraft` from a parsed TOML document."""
     top = _Reader(data, "", source)
-    top.unknown_keys({"name", "description", "wing", "point_mass", "engine", "horizontal_tail", "vertical_tail"})
+    top.unknown_keys({"name", "description", "wing", "point_mass", "engine", "horizontal_tail", "vertical_tail",
+                      "wing_sensor"})
     w = top.sub("wing")
     w.unknown_keys({"half_length_m", "dihedral_rotation_deg", "sweep_rotation_deg", "stations", "aileron_y_m",
                     "aileron_max", "n_strips", "stiffness_damping_s", "modal_stiffness"})
@@ -352,6 +386,28 @@ def parse_aircraft(data: dict, source: str = "<aircraft>") -> Aircraft:
             e.fail("position_m", f"y must lie on the half-wing, 0..{half} (got {pos[1]})")
         engines.append(Engine(e.integer("pair", ge=1, le=4), pos, e.number("mass_kg", ge=0),
                               e.number("max_thrust_N", gt=0)))
+    sensors, channel_names = [], set()
+    for ws in top.tables("wing_sensor"):
+        ws.unknown_keys({"name", "kind", "side", "y_m", "x_m", "white_sigma", "bias_sigma", "bandwidth_hz"})
+        name = ws.string("name")
+        if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,23}", name):
+            ws.fail("name", f"must be a letter then letters, digits or _ (at most 24), got {name!r}")
+        kind = ws.string("kind", choices=("accel", "strain"))
+        spec = WingSensorSpec(
+            name=name, kind=kind, side=ws.string("side", "both", choices=("both", "right", "left")),
+            y_m=ws.number("y_m", ge=0.0, le=half),
+            x_m=ws.number("x_m", 0.0, ge=-5.0, le=5.0) if kind == "accel" else 0.0,
+            white_sigma=ws.number("white_sigma", ge=0.0), bias_sigma=ws.number("bias_sigma", 0.0, ge=0.0),
+            bandwidth_hz=ws.number("bandwidth_hz", gt=0.0, le=1e4))
+        if kind == "strain" and ws.has("x_m"):
+            ws.fail("x_m", "applies to accelerometers only (a strain gauge measures the section's bending moment)")
+        for ch, _side in spec.channels:
+            if ch in channel_names:
+                ws.fail("name", f"gives channel {ch!r} twice")
+            channel_names.add(ch)
+        sensors.append(spec)
+    if sum(len(s.channels) for s in sensors) > 58:
+        top.fail("wing_sensor", "gives more than 58 channels (one WINGSENS message carries 58)")
     pairs = sorted(e.pair for e in engines)
     if pairs != [1, 2, 3, 4]:
         top.fail("engine", f"must list exactly one right-wing engine for each pair 1..4 (got pairs {pairs})")
@@ -364,6 +420,7 @@ def parse_aircraft(data: dict, source: str = "<aircraft>") -> Aircraft:
         horizontal_tail=_read_surface(top.sub("horizontal_tail"), "elevator"),
         vertical_tail=_read_surface(top.sub("vertical_tail"), "rudder"),
         source=source,
+        wing_sensors=tuple(sensors),
     )
 
 

@@ -44,6 +44,7 @@ from hale_sitl.model.dynamics import euler_dcm
 from .airdata import KELVIN, RHO0_KG_M3, Air, IsaTable, isa_table
 from .geodesy import GeodeticOrigin
 from .samples import ElasticSample, GpsSample, ImuSample, StateTruth
+from .wing import WingSensors, WingSensorSet
 
 EARTH_FIELD_NED_GAUSS = (0.21, 0.0, 0.42)
 """Fixed Earth magnetic field in NED [gauss]: horizontal 0.21 G due north
@@ -231,11 +232,11 @@ class SensorSuite:
     """
 
     def __init__(self, fa, origin: GeodeticOrigin, rng: np.random.Generator, config: SensorConfig = SensorConfig(),
-                 isa: IsaTable | None = None):
+                 isa: IsaTable | None = None, period_s: float = 1.0 / 250.0):
         self.fa, self.origin, self.config = fa, origin, config
         self.isa = isa or isa_table()
         L, f = fa.layout, config.figures
-        streams = rng.spawn(9)
+        streams = rng.spawn(10)  # the first nine as before the wing sensors: the same readings
         self.accel = Noise(streams[0], f.accel_white, f.accel_bias)
         self.gyro = Noise(streams[1], f.gyro_white, f.gyro_bias)
         self.mag = Noise(streams[2], f.mag_white, f.mag_bias)
@@ -246,6 +247,9 @@ class SensorSuite:
         self.gps_vel = Noise(streams[7], f.gps_vel_white_m_s, 0.0)
         self.wing = Noise(streams[8], [f.tip_accel_white] * 2 + [f.root_moment_white_nm] * 2,
                           [f.tip_accel_bias] * 2 + [f.root_moment_bias_nm] * 2, size=4)
+        self.wing_set = WingSensorSet(fa)
+        ws = self.wing_set
+        self.wing_sensors = WingSensors(ws, Noise(streams[9], ws.white_sigma, ws.bias_sigma, size=ws.n), period_s)
         self.set_noise(config.noise)
         self.r_imu = np.asarray(config.imu_position_b_m, float)
         self.m_ned = np.asarray(config.earth_field_ned_gauss, float)
@@ -269,7 +273,8 @@ class SensorSuite:
 
     def set_noise(self, enabled: bool) -> None:
         """Switch every sensor's noise (bias and white) on or off."""
-        for n in (self.accel, self.gyro, self.mag, self.baro, self.temp, self.diff, self.gps_pos, self.gps_vel, self.wing):
+        for n in (self.accel, self.gyro, self.mag, self.baro, self.temp, self.diff, self.gps_pos, self.gps_vel, self.wing,
+                  self.wing_sensors.noise):
             n.enabled = bool(enabled)
 
     # ------------------------------------------------------------------
