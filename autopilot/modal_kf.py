@@ -40,6 +40,8 @@ NIS_TAU_S = 1.0
 NIS_LIMIT = 30.0
 """Averaged r^2 / S above which a channel is inconsistent (a 5.5-sigma bias)."""
 READMIT_S = 2.0
+SETTLE_S = 10.0
+"""No consistency checks for this long after the first sample: navigation is still aligning."""
 SPEED_QUANTUM_M_S = 0.25
 """Matrices are re-interpolated when the airspeed moves this much."""
 
@@ -103,6 +105,7 @@ class ModalFilter:
         self._same = np.zeros(self.m, dtype=int)
         self._good_since = np.full(self.m, np.nan)
         self.samples = 0
+        self._start_s: float | None = None
 
     # ------------------------------------------------------------------
     def _gains_for(self, mask: np.ndarray) -> list:
@@ -162,6 +165,8 @@ class ModalFilter:
         return self.e
 
     def _check(self, t: float, y: np.ndarray, nis: np.ndarray, finite: np.ndarray) -> None:
+        if self._start_s is None:
+            self._start_s = t
         a = min(1.0, self.s.dt_s / NIS_TAU_S)
         self.nis += a * (np.where(finite, nis, self.nis) - self.nis)
         y32 = y.astype(np.float32)
@@ -170,7 +175,8 @@ class ModalFilter:
         self._last = y32
         names = self.s.measurement_names
         changed = False
-        for i in np.flatnonzero(self.mask & ((self._same >= FROZEN_SAMPLES) | (self.nis > NIS_LIMIT))):
+        settled = t - self._start_s >= SETTLE_S
+        for i in np.flatnonzero(self.mask & ((self._same >= FROZEN_SAMPLES) | ((self.nis > NIS_LIMIT) & settled))):
             why = "stuck (frozen value)" if self._same[i] >= FROZEN_SAMPLES else \
                 f"inconsistent (innovation {math.sqrt(self.nis[i]):.1f} sigma)"
             if self.mask.sum() <= 1:

@@ -51,7 +51,8 @@ VEL = slice(3, 6)
 POS = slice(6, 9)
 BG = slice(9, 12)
 BB = 12
-N_STATES = 13
+BM = slice(13, 16)
+N_STATES = 16
 _I_ATT, _I_VEL, _I_POS, _I_BG = 0, 3, 6, 9
 
 GPS_RESET_TIMEOUT_S = 5.0
@@ -72,6 +73,8 @@ class NavNoise:
     baro_m: float = 1.0
     baro_bias_walk_m_s: float = 0.01      # var += walk^2 dt
     mag_heading_rad: float = 0.05
+    mag_bias_gauss: float = 0.005         # initial uncertainty of the magnetometer's body-axes bias
+    mag_bias_walk_gauss_s: float = 1e-5   # var += walk^2 dt
     air_velocity_m_s: float = 1.0         # dead-reckoning pseudo-measurement while GPS is lost
     gate_sigma: float = 5.0               # innovation gate (test ratio) per EKF2
 
@@ -140,7 +143,7 @@ def _wrap_pi(a: float) -> float:
 
 
 class NavEKF:
-    """13-state error-state EKF: attitude, velocity, position, gyro bias, baro bias.
+    """16-state error-state EKF: attitude, velocity, position, gyro bias, baro bias, magnetometer bias.
 
     See the module docstring for the state and the equations.  Call
     :meth:`initialise` once, then :meth:`predict` at the IMU rate and the
@@ -161,6 +164,8 @@ class NavEKF:
         self._p = np.zeros(3)
         self._bg = np.zeros(3)
         self._bb = 0.0
+        self._bm = np.zeros(3)
+        self.mag_tilt_coupling = True
         self._home_alt = 0.0
         self._omega_b = np.zeros(3)
         self.P = np.eye(N_STATES)
@@ -210,6 +215,7 @@ class NavEKF:
             np.asarray(n.gps_pos_m, float),
             np.full(3, n.gyro_bias_rad_s),
             [math.hypot(n.baro_m, n.gps_pos_m[2])],
+            np.full(3, n.mag_bias_gauss),
         ])
         self.P = np.diag(sig ** 2)
         self.initialised = True
@@ -258,8 +264,9 @@ class NavEKF:
         q_vel = (n.accel_white_m_s2 ** 2 + n.accel_vibration_m_s2 ** 2) * dt * dt
         q_bg = n.gyro_bias_walk_rad_s2 ** 2 * dt
         q_bb = n.baro_bias_walk_m_s ** 2 * dt
+        q_bm = n.mag_bias_walk_gauss_s ** 2 * dt
         P[self._diag, self._diag] += (q_att, q_att, q_att, q_vel, q_vel, q_vel,
-                                      0.0, 0.0, 0.0, q_bg, q_bg, q_bg, q_bb)
+                                      0.0, 0.0, 0.0, q_bg, q_bg, q_bg, q_bb, q_bm, q_bm, q_bm)
         self.P = 0.5 * (P + P.T)
 
     # ---------------------------------------------------------------- fusion
@@ -298,6 +305,7 @@ class NavEKF:
         self._p = self._p + dx[POS]
         self._bg = self._bg + dx[BG]
         self._bb += float(dx[BB])
+        self._bm = self._bm + dx[BM]
 
     def fuse_gps(self, pos_ned_m, vel_ned_m_s) -> dict:
         """GPS position and velocity, H = I on dp and dv, gated as two groups.
@@ -373,17 +381,30 @@ class NavEKF:
         so H = 1 on the down component of dtheta: the field cannot pull the tilt.
         Returns the test ratio (> 1: rejected).
         """
-        m_ned = self._C @ np.asarray(mag_b_gauss, dtype=float)
-        if math.hypot(m_ned[0], m_ned[1]) < 1e-6:
+        C = self._C
+        m_ned = C @ (np.asarray(mag_b_gauss, dtype=float) - self._bm)
+        n_, e_ = float(m_ned[0]), float(m_ned[1])
+        h2 = n_ * n_ + e_ * e_
+        if h2 < 1e-12:
             return 0.0
-        y = _wrap_pi(self.declination_rad - math.atan2(m_ned[1], m_ned[0]))
+        y = _wrap_pi(self.declination_rad - math.atan2(e_, n_))
+        # H: +1 on dtheta_D; on the body-axes bias, -(d atan2 / d m_ned) C (the bias turns with the body,
+        # so turns tell it from a heading error)
+        h = np.zeros(N_STATES)
+        h[ATT.start + 2] = 1.0
+        if self.mag_tilt_coupling:
+            d_ = float(m_ned[2])  # a tilt error turns the strong vertical field into the horizontal
+            h[ATT.start] = -n_ * d_ / h2
+            h[ATT.start + 1] = -e_ * d_ / h2
+        h[BM] = (e_ * C[0] - n_ * C[1]) / h2
         R = self.noise.mag_heading_rad ** 2
-        ratio = y * y / (self._gate2 * (self.P[2, 2] + R))
+        S = float(h @ self.P @ h) + R
+        ratio = y * y / (self._gate2 * S)
         if ratio > 1.0:
             self.rejected["mag"] += 1
             return ratio
         dx = np.zeros(N_STATES)
-        self._fuse_scalar(ATT.start + 2, y, R, dx)
+        self._fuse_scalar(h, y, R, dx)
         self._inject(dx)
         return ratio
 
@@ -444,6 +465,10 @@ class NavEKF:
         return self._bb
 
     @property
+    def mag_bias_gauss(self) -> np.ndarray:
+        return self._bm.copy()
+
+    @property
     def omega_b_rad_s(self) -> np.ndarray:
         """Last gyro sample less the estimated bias [rad/s]."""
         return self._omega_b.copy()
@@ -453,4 +478,4 @@ class NavEKF:
         """1-sigma of the error state: att_rad (NED rotation), vel_m_s, pos_m, gyro_bias_rad_s, baro_bias_m."""
         s = np.sqrt(np.maximum(np.diag(self.P), 0.0))
         return {"att_rad": s[ATT], "vel_m_s": s[VEL], "pos_m": s[POS],
-                "gyro_bias_rad_s": s[BG], "baro_bias_m": float(s[BB])}
+                "gyro_bias_rad_s": s[BG], "baro_bias_m": float(s[BB]), "mag_bias_gauss": s[BM]}

@@ -31,6 +31,9 @@ F_GPS_HZ = 10
 M_NED = np.array([0.216, 0.0, 0.424])
 HOME_ALT_M = 18000.0
 GYRO_BIAS = np.array([4e-4, -3e-4, 5e-4])
+MAG_BIAS_GAUSS = np.array([0.004, -0.003, 0.005])
+"""A magnetometer turn-on bias of the plant's size (0.005 G 1-sigma per axis): about 1 deg of heading."""
+MAG_WHITE_GAUSS = 0.002
 BARO_BIAS_M = 3.0
 T_END_S = 240.0
 T_CONVERGED_S = 60.0
@@ -127,7 +130,7 @@ def run(noise: NavNoise, seed=1, *, t_end=T_END_S, gps_gap=None, air_bias=np.zer
     gyro = tr["gyro"] + GYRO_BIAS + rng.normal(0.0, noise.gyro_white_rad_s, (n, 3))
     accel_sigma = math.hypot(noise.accel_white_m_s2, noise.accel_vibration_m_s2)
     accel = tr["accel"] + rng.normal(0.0, accel_sigma, (n, 3))
-    mag_sigma = noise.mag_heading_rad * math.hypot(M_NED[0], M_NED[1])   # same heading noise
+    mag_sigma = MAG_WHITE_GAUSS  # the plant's magnetometer: white 0.002 G and a turn-on bias per axis
     decim = int(round(1.0 / (F_GPS_HZ * DT_IMU)))
 
     ekf = NavEKF(noise)
@@ -155,7 +158,7 @@ def run(noise: NavNoise, seed=1, *, t_end=T_END_S, gps_gap=None, air_bias=np.zer
             res = ekf.fuse_gps(gps_p, tr["v"][k] + rng.normal(0.0, noise.gps_vel_m_s, 3))
             hist["gps"].append((t[k], res["rejected"]))
         ekf.fuse_baro(HOME_ALT_M - tr["pos"][k, 2] + BARO_BIAS_M + rng.normal(0.0, noise.baro_m))
-        ekf.fuse_mag_heading(C.T @ M_NED + rng.normal(0.0, mag_sigma, 3))
+        ekf.fuse_mag_heading(C.T @ M_NED + MAG_BIAS_GAUSS + rng.normal(0.0, mag_sigma, 3))
         # error as a NED-frame rotation: C_true C_est^T = I + [e x]
         E = C @ ekf.C_nb.T
         hist["t"].append(t[k])
