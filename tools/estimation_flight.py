@@ -126,6 +126,14 @@ def tips(schedule, z):
     return np.column_stack([g("q_r", nb) @ Ub, g("q_l", nb) @ Ub, g("xi_r", nt) @ Pt, g("xi_l", nt) @ Pt])
 
 
+def _dcm_ned_to_body(phi, theta, psi):
+    """C_bn of 3-2-1 Euler angles (Eq. 29's attitude)."""
+    cf, sf, ct, st, cp, sp = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+    return np.array([[ct * cp, ct * sp, -st],
+                     [sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct],
+                     [cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct]])
+
+
 def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
@@ -139,6 +147,12 @@ def figures(res: dict, settle_s: float) -> dict:
     rms = lambda e: float(np.sqrt(np.mean(np.square(e))))  # noqa: E731
     att = {k: math.degrees(rms(_wrap(ze[:, ix(k)] - zt[:, ix(k)]))) for k in ("phi", "theta", "psi")}
     te, tt = tips(s, ze), tips(s, zt)
+    # the estimate's u, v, w are air-relative; the truth record's are inertial: take the wind off
+    uvw = [ix("u"), ix("v"), ix("w")]
+    air_true = np.array([_dcm_ned_to_body(*row[[ix("phi"), ix("theta"), ix("psi")]]) @ (
+        _dcm_ned_to_body(*row[[ix("phi"), ix("theta"), ix("psi")]]).T @ row[uvw] - w)
+        for row, w in zip(zt, res["wind_true"][late])])
+    dv_air = ze[:, uvw] - air_true
     dw = res["wind_est"][late] - res["wind_true"][late]
     return {
         "roll_deg": att["phi"], "pitch_deg": att["theta"], "heading_deg": att["psi"],
@@ -147,7 +161,7 @@ def figures(res: dict, settle_s: float) -> dict:
         "tip_deflection_m": rms(te[:, :2] - tt[:, :2]),
         "tip_twist_deg": math.degrees(rms(te[:, 2:] - tt[:, 2:])),
         "altitude_m": rms(res["alt_est"][late] - res["alt_true"][late]),
-        "sideslip_v_m_s": rms(ze[:, ix("v")] - zt[:, ix("v")]),
+        "air_velocity_u_v_w_m_s": [rms(dv_air[:, k]) for k in range(3)],
     }
 
 
@@ -174,7 +188,7 @@ def main(argv=None) -> int:
     print(f"{args.duration:.0f} s simulated in {res['wall_s']:.1f} s wall "
           f"({args.duration / res['wall_s']:.1f}x real time), crosswind {args.wind_east} m/s, seed {args.seed}")
     for k, v in f.items():
-        print(f"  {k:22s} {v:.4g}")
+        print(f"  {k:24s} " + (" ".join(f"{x:.4g}" for x in v) if isinstance(v, list) else f"{v:.4g}"))
     return 0
 
 

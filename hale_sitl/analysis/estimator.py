@@ -301,30 +301,32 @@ def estimation_sigmas(e: EstimatorDesign) -> dict:
     return {name: float(d[i]) for i, name in enumerate(e.state_names[:e.n_model])}
 
 
-def monte_carlo_covariance(e: EstimatorDesign, n_steps: int, rng: np.random.Generator,
-                           n_runs: int = 1) -> np.ndarray:
-    """Sample covariance of the filter's prior error over simulated runs of its own linear model.
+def _sqrt_psd(S: np.ndarray) -> np.ndarray:
+    """L with L L^T = S for a symmetric positive semi-definite S (eigenvalues below 0 from rounding -> 0)."""
+    lam, V = np.linalg.eigh(0.5 * (S + S.T))
+    return V * np.sqrt(np.clip(lam, 0.0, None))
 
-    The truth x_{k+1} = A_d x_k + w_k (w ~ N(0, Q_d)), y_k = C x_k + v_k (v ~ N(0, R)); the filter
-    runs as the autopilot runs it; the error x - x_prior after a burn-in is pooled over runs.
+
+def monte_carlo_covariance(e: EstimatorDesign, n_steps: int, n_chains: int, rng: np.random.Generator) -> np.ndarray:
+    """Sample covariance of the filter's prior error after ``n_steps`` of its own linear model.
+
+    ``n_chains`` independent runs of the truth x_k+1 = A_d x_k + w_k (w ~ N(0, Q_d)),
+    y_k = C x_k + v_k (v ~ N(0, R)), and of the filter as the autopilot runs it
+    (x+ = x- + K (y - C x-), x- = A_d x+), started with the prior error drawn from
+    N(0, P_prior).  If P_prior is the filter's steady state, the error stays N(0, P_prior): the
+    sample covariance of the chains' final errors estimates it with relative sampling error
+    sqrt(2 / n_chains) on the diagonal, whatever n_steps.
     """
     N = e.A_d.shape[0]
-    Lq = np.linalg.cholesky(e.Q_d + 1e-30 * np.eye(N))
-    Lr = np.linalg.cholesky(e.R)
-    errs = []
-    burn = min(n_steps // 5, 2000)
-    for _ in range(n_runs):
-        x = np.zeros(N)
-        xh = np.zeros(N)
-        for k in range(n_steps):
-            y = e.C @ x + Lr @ rng.standard_normal(e.R.shape[0])
-            xh_post = xh + e.K @ (y - e.C @ xh)
-            if k >= burn:
-                errs.append(x - xh)
-            x = e.A_d @ x + Lq @ rng.standard_normal(N)
-            xh = e.A_d @ xh_post
-    E = np.array(errs)
-    return E.T @ E / len(E)
+    Lp, Lq, Lr = _sqrt_psd(e.P_prior), _sqrt_psd(e.Q_d), _sqrt_psd(e.R)
+    err = Lp @ rng.standard_normal((N, n_chains))  # x - x_prior, one column per chain
+    IKC = np.eye(N) - e.K @ e.C
+    for _ in range(n_steps):
+        v = Lr @ rng.standard_normal((e.R.shape[0], n_chains))
+        w = Lq @ rng.standard_normal((N, n_chains))
+        # posterior error (I - K C) err - K v, then the next prior error A (posterior error) + w
+        err = e.A_d @ (IKC @ err - e.K @ v) + w
+    return err @ err.T / n_chains
 
 
 __all__ = ["EstimatorDesign", "EstimatorNoise", "IGNORABLE", "RIGID_MEASUREMENTS", "design_estimator",
