@@ -45,7 +45,7 @@ def fly(gains, log_dir, *extra, timeout_s=240.0):
 
 def test_autopilot_imports_nothing_of_the_plant():
     """Flight software: the model, the plant, the analyses and the sensor models stay out."""
-    code = ("import sys, autopilot.main; "
+    code = ("import sys, autopilot.main, autopilot.estimator; "
             "print(sorted(m for m in sys.modules if m.startswith(('hale_sitl', 'numba', 'scipy', 'control'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     loaded = eval(out)
@@ -58,7 +58,8 @@ def test_autopilot_imports_nothing_of_the_plant():
 def test_paper_sideslip_full_feedback_recovers_and_replays_bit_for_bit(gains, tmp_path):
     runs = []
     for k in range(2):
-        res, p = fly(gains, tmp_path / f"run{k}", "--duration", "40", "--perturb", "v=20", "--no-gcs", "--seed", "7")
+        res, p = fly(gains, tmp_path / f"run{k}", "--duration", "40", "--perturb", "v=20", "--no-gcs", "--seed", "7",
+                     "--feedback", "full")
         assert res["exit"] == 0, p.stderr[-3000:]
         # the HIL_SENSOR -> HIL_ACTUATOR_CONTROLS round trip is measured (figures in the notes)
         assert 0 < res["round_trip_p50_ms"] <= res["round_trip_p99_ms"] < math.inf
@@ -76,6 +77,39 @@ def test_paper_sideslip_full_feedback_recovers_and_replays_bit_for_bit(gains, tm
         assert (tmp_path / "run0" / name).exists()
 
 
+def test_paper_sideslip_recovers_on_sensors_alone(gains, tmp_path):
+    """The default: the autopilot estimates rigid and elastic state from IMU, GPS, air data and the
+    wing sensors; the plant runs with --no-truth, so its HIL tlog holds no HIL_STATE_QUATERNION and
+    no ELASTIC.  Same criteria as full feedback."""
+    from collections import Counter
+
+    from pymavlink import mavutil
+
+    res, p = fly(gains, tmp_path, "--duration", "40", "--perturb", "v=20", "--no-gcs", "--seed", "7")
+    assert res["exit"] == 0, p.stderr[-3000:]
+    assert "Estimated feedback" in p.stderr
+    a = read_truth(tmp_path)
+    t, v = a["t"], a["v_body_m_s"][:, 1]
+    assert v[0] == pytest.approx(20.0, abs=1e-9)
+    late = t > 30.0
+    assert np.max(np.abs(v[late])) < 1.0
+    tip0 = a["tip_deflection_m"][0, 0]
+    assert np.max(np.abs(a["tip_deflection_m"][late] - tip0)) < 0.05
+    seen = Counter()
+    log = mavutil.mavlink_connection(str(tmp_path / "plant-hil.tlog"))
+    while (msg := log.recv_match()) is not None:
+        kind = msg.get_type()
+        seen[kind + (":" + msg.name if kind == "DEBUG_FLOAT_ARRAY" else "")] += 1
+    assert seen["HIL_STATE_QUATERNION"] == 0 and seen["DEBUG_FLOAT_ARRAY:ELASTIC"] == 0, seen
+    assert seen["DEBUG_FLOAT_ARRAY:WINGSENS"] == seen["HIL_SENSOR"] > 9000
+    # the autopilot logged its estimate and the innovations of every sensor
+    from autopilot.log import read_autopilot_log
+
+    log = read_autopilot_log(tmp_path)
+    assert "nu_acc_tip_le_r" in log and "wind_n_m_s" in log
+    assert np.all(np.isfinite(log["nu_acc_tip_le_r"])) and log["sensors_in_use"][-1] == 19
+
+
 def test_small_sideslip_follows_the_linear_closed_loop_of_respond(gains, tmp_path):
     """v1(0) = 0.5 m/s through MAVLink agrees with `hale-sitl respond`'s linear closed loop
     (Eq. 41, continuous, ideal inputs, computed here from the linear model): the
@@ -84,7 +118,7 @@ def test_small_sideslip_follows_the_linear_closed_loop_of_respond(gains, tmp_pat
     from hale_sitl.analysis.schedule import linear_models
     from hale_sitl.environment.atmosphere import environment_vector
 
-    res, p = fly(gains, tmp_path, "--duration", "15", "--perturb", "v=0.5", "--no-gcs", "--no-noise")
+    res, p = fly(gains, tmp_path, "--duration", "15", "--perturb", "v=0.5", "--no-gcs", "--no-noise", "--feedback", "full")
     assert res["exit"] == 0, p.stderr[-3000:]
     fa = FlexibleAircraft.from_file()
     lc, _ = linear_models(fa, 50.0, environment_vector(ALT))
