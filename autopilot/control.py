@@ -53,6 +53,13 @@ THRUST = slice(0, 4)
 AILERON, ELEVATOR, RUDDER = 4, 5, 6
 
 
+def _clamp(args) -> float:
+    """float(numpy.clip(x, lo, hi)) of scalars, without numpy's per-call overhead (a dozen per step)."""
+    x, lo, hi = args
+    x = float(x)
+    return lo if x < lo else hi if x > hi else x
+
+
 @dataclass(frozen=True)
 class Limits:
     """Flight-envelope limits of the outer loops (SI)."""
@@ -182,19 +189,19 @@ class Controller:
         V = max(m.airspeed_m_s, 1.0)
         # airspeed reference: limited acceleration toward the target
         dv = t.airspeed_m_s - r.V
-        r.V_dot = float(np.clip(dv / max(dt, 1e-9), -L.accel_max_m_s2, L.accel_max_m_s2)) if dt > 0 else 0.0
+        r.V_dot = _clamp((dv / max(dt, 1e-9), -L.accel_max_m_s2, L.accel_max_m_s2)) if dt > 0 else 0.0
         r.V += r.V_dot * dt
         # heading: bank reference toward what the desired heading asks, then psi_ref turns
         if t.lateral.heading_rad is None:
             r.psi = float(m.z[self.i_psi])
-            phi_target = float(np.clip(t.roll_stick, -1.0, 1.0)) * L.bank_max_rad
+            phi_target = _clamp((t.roll_stick, -1.0, 1.0)) * L.bank_max_rad
         else:
             err = wrap_pi(t.lateral.heading_rad - r.psi)
             rate = t.lateral.turn_rate_ff_rad_s + L.heading_gain_per_s * err
             phi_target = math.atan(V * rate / G0_M_S2)
-        phi_target = float(np.clip(phi_target, -L.bank_max_rad, L.bank_max_rad))
+        phi_target = _clamp((phi_target, -L.bank_max_rad, L.bank_max_rad))
         step = L.roll_rate_max_rad_s * dt
-        r.phi += float(np.clip(phi_target - r.phi, -step, step))
+        r.phi += _clamp((phi_target - r.phi, -step, step))
         psi_dot = G0_M_S2 * math.tan(r.phi) / V
         if t.lateral.heading_rad is not None:
             r.psi = wrap_pi(r.psi + psi_dot * dt)
@@ -207,10 +214,10 @@ class Controller:
         if t.altitude_m is None:
             r.h, r.h_dot = m.alt_m, 0.0
         else:
-            want = float(np.clip(L.altitude_gain_per_s * (t.altitude_m - r.h), -L.sink_rate_max_m_s,
+            want = _clamp((L.altitude_gain_per_s * (t.altitude_m - r.h), -L.sink_rate_max_m_s,
                                  L.climb_rate_max_m_s))
             a = L.vertical_accel_max_m_s2 * dt
-            r.h_dot += float(np.clip(want - r.h_dot, -a, a))
+            r.h_dot += _clamp((want - r.h_dot, -a, a))
             r.h += r.h_dot * dt
             if abs(r.h - m.alt_m) > 5.0 * L.z_error_max_m:  # re-anchor after a large upset
                 r.h = m.alt_m + math.copysign(5.0 * L.z_error_max_m, r.h - m.alt_m)
@@ -235,19 +242,19 @@ class Controller:
         e = z - op.z0
         e[self.i_X] = 0.0
         e[self.i_Y] = 0.0
-        e[self.i_Z] = float(np.clip(r.h - m.alt_m, -L.z_error_max_m, L.z_error_max_m))  # Z is down
+        e[self.i_Z] = _clamp((r.h - m.alt_m, -L.z_error_max_m, L.z_error_max_m))  # Z is down
         theta0 = float(op.z0[self.i_theta])
         if targets.altitude_m is None:
-            pitch_offset = float(np.clip(targets.pitch_stick, -1, 1)) * L.pitch_offset_max_rad
+            pitch_offset = _clamp((targets.pitch_stick, -1, 1)) * L.pitch_offset_max_rad
         else:
             pitch_offset = gamma + r.int_h
-        pitch_offset = float(np.clip(pitch_offset, -L.pitch_offset_max_rad, L.pitch_offset_max_rad))
+        pitch_offset = _clamp((pitch_offset, -L.pitch_offset_max_rad, L.pitch_offset_max_rad))
         theta_ref = theta0 + pitch_offset
         e[self.i_phi] = phi_meas - r.phi
         e[self.i_theta] = theta_meas - theta_ref
-        e[self.i_psi] = float(np.clip(wrap_pi(float(z[self.i_psi]) - r.psi), -L.psi_error_max_rad, L.psi_error_max_rad))
+        e[self.i_psi] = _clamp((wrap_pi(float(z[self.i_psi]) - r.psi), -L.psi_error_max_rad, L.psi_error_max_rad))
         # body velocities of the commanded steady flight (trim at V_ref)
-        e[self.i_u] = float(np.clip(z[self.i_u] - op_ref.z0[self.i_u], -L.u_error_max_m_s, L.u_error_max_m_s))
+        e[self.i_u] = _clamp((z[self.i_u] - op_ref.z0[self.i_u], -L.u_error_max_m_s, L.u_error_max_m_s))
         e[self.i_w] = float(z[self.i_w] - op_ref.z0[self.i_w])
         sth, cth = math.sin(theta_meas), math.cos(theta_meas)
         sph, cph = math.sin(phi_meas), math.cos(phi_meas)
@@ -269,7 +276,7 @@ class Controller:
             ev = r.V - sigma
             thrust_sat = bool(np.any(sat_hi[THRUST])) if ev > 0 else bool(np.any(sat_lo[THRUST]))
             if armed and not thrust_sat:
-                r.int_V = float(np.clip(r.int_V + L.speed_integral_gain * ev * dt,
+                r.int_V = _clamp((r.int_V + L.speed_integral_gain * ev * dt,
                                         -L.speed_integral_max_n, L.speed_integral_max_n))
             if targets.altitude_m is not None:
                 eh = r.h - m.alt_m
@@ -278,7 +285,7 @@ class Controller:
                 pitch_up_sign = math.copysign(1.0, float(op.G[ELEVATOR, self.i_theta]))
                 elev_sat = (sat_hi[ELEVATOR] and pitch_up_sign * eh > 0) or (sat_lo[ELEVATOR] and pitch_up_sign * eh < 0)
                 if not elev_sat:
-                    r.int_h = float(np.clip(r.int_h + L.altitude_integral_gain * eh * dt,
+                    r.int_h = _clamp((r.int_h + L.altitude_integral_gain * eh * dt,
                                             -L.altitude_integral_max_rad, L.altitude_integral_max_rad))
         out = ControlOutput(controls=controls, inputs=u, saturated=sat_hi | sat_lo, nav_roll_rad=r.phi,
                             nav_pitch_rad=theta_ref, nav_heading_rad=r.psi, altitude_ref_m=r.h,

@@ -272,6 +272,7 @@ class GainSchedule:
         self._z0 = stack(z0)
         self._u0 = stack(u0)
         self._G = {f: stack(g) for f, g in gains.items()}
+        self._recent: dict = {}  # (speed, feedback) -> OperatingPoint of the last few calls (read-only arrays)
         self.estimator = self._read_estimator(top, designs) if "estimator" in top.v else None
         """The Kalman filter designed beside the LQR (:class:`EstimatorSchedule`), None if absent."""
         # slopes between neighbouring designs, per metre per second (empty for one design)
@@ -315,6 +316,17 @@ class GainSchedule:
         design of Table 6, rigid-body feedback only).  Raises :class:`ScheduleError` for an
         unknown feedback or a non-finite speed.
         """
+        key = (speed_m_s, feedback)
+        hit = self._recent.get(key)
+        if hit is not None:  # the controller and the estimator ask for the same speed every step
+            return hit
+        op = self._at(speed_m_s, feedback)
+        if len(self._recent) >= 8:
+            self._recent.clear()
+        self._recent[key] = op
+        return op
+
+    def _at(self, speed_m_s: float, feedback: str) -> OperatingPoint:
         pts = self._at_design.get(feedback)
         if pts is None:
             raise ScheduleError(f"{self.source}: unknown feedback {feedback!r} (expected 'full' or 'rigid')")
