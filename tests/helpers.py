@@ -31,6 +31,9 @@ def uniform_wing_dict(length=16.0, mass=0.75, EI=2e4, GJ=1e4, inertia=0.1, chord
     for e in d["engine"]:
         e["position_m"] = [0.0, length * e["pair"] / 5.0, 0.0]
         e["mass_kg"] = 0.0
+    half = bundled_dict()["wing"]["half_length_m"]
+    for ws in d.get("wing_sensor", []):  # the bundled sensors, at the same fractions of the new span
+        ws["y_m"] = ws["y_m"] * length / half
     return d
 
 

@@ -73,11 +73,18 @@ class EstimatorNoise:
     ``attitude_rad``: the navigation EKF's roll/pitch accuracy; the others per sample at the
     sensor rate.  Process noise: ``wind_psd_m2_s`` [m^2/s] per axis of the wind input and
     ``velocity_walk_fraction`` [1/sqrt(s)] of each velocity's Bryson maximum deviation.
+
+    ``accel_m_s2`` is not the accelerometer's white noise (0.03) but what the linear model's
+    prediction of the fuselage specific force is worth: the turn-on bias (0.02 m/s^2), the
+    linearisation (5-10 % of the signal in a 5 m/s sideslip) and the wing's vibration.  With the
+    white figure the filter reads a 0.02 m/s^2 lateral bias as 0.6 m/s of sideslip (the side force
+    of this aircraft is small); with 0.2 the sideslip comes from the rolling and yawing moments
+    (gyros) instead: 0.12 m/s RMS error in the paper's scenario, from 0.63.
     """
 
     attitude_rad: float = 0.003
     gyro_rad_s: float = 0.003
-    accel_m_s2: float = 0.05
+    accel_m_s2: float = 0.2
     airspeed_m_s: float = 0.3
     wind_psd_m2_s: float = 0.5
     velocity_walk_fraction: float = 0.02
