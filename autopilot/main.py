@@ -5,9 +5,9 @@ the vehicle a ground station talks to on the GCS link (system 1, component
 1, fixed wing, ArduPlane's mode numbers)::
 
     hale-autopilot --gains gains.json [--hil udpout:127.0.0.1:4560]
-        [--gcs udpout:127.0.0.1:14550 | --no-gcs] [--feedback full|rigid]
+        [--gcs udpout:127.0.0.1:14550 | --no-gcs] [--feedback estimated|full|rigid]
         [--mode CRUISE] [--disarmed] [--airspeed 50] [--log-dir DIR]
-        [--duration S] [--seed N]
+        [--duration S] [--seed N] [--signing-passphrase-file FILE] [--hil-signing-passphrase-file FILE]
 
 Nothing of the plant, the model or the sensor models is imported: what the
 autopilot knows of the aircraft is the gain schedule it loads (designed
@@ -40,6 +40,12 @@ from .measure import MeasurementBuilder
 from .schedule import GainSchedule, ScheduleError
 
 SENSOR_TIMEOUT_S = 0.5
+FEEDBACKS = ("estimated", "full", "rigid")
+"""AP_FEEDBACK values 2, 0, 1 (in this order of FEEDBACKS: estimated is 2, added after the two truth-fed ones)."""
+AP_FEEDBACK = {"full": 0, "rigid": 1, "estimated": 2}
+FEEDBACK_OF = {v: k for k, v in AP_FEEDBACK.items()}
+TRUTH_WAIT_S = 1.0
+"""After a switch to truth feedback, how long to wait for the plant's truth before going back [s]."""
 NAMED_VALUES = ("TIPDEF_R", "TIPDEF_L", "TIPTWST_R", "TIPTWST_L")
 
 
@@ -53,8 +59,14 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--gcs", default="udpout:127.0.0.1:14550", metavar="URL",
                    help="ground-station link (default udpout:127.0.0.1:14550, where QGC/MAVProxy listen)")
     g.add_argument("--no-gcs", action="store_true", help="no ground-station link")
-    p.add_argument("--feedback", choices=("full", "rigid"), default="full",
-                   help="full: rigid body + elastic state (stabilising); rigid: quasi-rigid design (destabilising)")
+    p.add_argument("--feedback", choices=FEEDBACKS, default="estimated",
+                   help="estimated (default): full-state LQR on the state estimated from the sensors alone "
+                        "(IMU, GPS, air data, wing sensors), as flight hardware; full: the same LQR on the plant's "
+                        "ground truth (HIL_STATE_QUATERNION + ELASTIC); rigid: quasi-rigid design on truth "
+                        "(destabilising)")
+    p.add_argument("--declination", type=float, default=0.0, metavar="DEG",
+                   help="magnetic declination at the flight's location [deg] (WMM; the bundled plant's field "
+                        "has 0)")
     p.add_argument("--mode", default="CRUISE", help="initial flight mode (default CRUISE)")
     p.add_argument("--disarmed", action="store_true", help="start disarmed (engines off)")
     p.add_argument("--airspeed", type=float, default=None, help="airspeed target [m/s] (default: first measured)")
@@ -66,7 +78,65 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lockstep pacing: answer HIL_SENSOR(t) no earlier than wall start + t / F (default: at once)")
     p.add_argument("--state-rate", type=float, default=250.0, metavar="HZ",
                    help="HIL_STATE_QUATERNION and ELASTIC rate asked of the plant [Hz]")
+    p.add_argument("--signing-passphrase-file", metavar="FILE",
+                   help="MAVLink 2 signing on the GCS link, key of this passphrase (MAVProxy: signing key PASSPHRASE)")
+    p.add_argument("--hil-signing-passphrase-file", metavar="FILE",
+                   help="sign the HIL link too (the plant's --hil-signing-passphrase-file, same passphrase)")
+
+    def error(message):  # bad flags: one line, exit 2
+        print(f"hale-autopilot: error: {message}", file=sys.stderr)
+        sys.exit(2)
+
+    p.error = error
     return p
+
+
+def check_args(args) -> str | None:
+    """The first problem with the flags (one line), or None; creates nothing."""
+    from hale_sitl.cli_analyses import writable_folder_problem
+
+    for opt, value, lo in (("--duration", args.duration, 0.0), ("--connect-timeout", args.connect_timeout, 0.0),
+                           ("--state-rate", args.state_rate, 0.0), ("--airspeed", args.airspeed, 0.0),
+                           ("--pace", args.pace, 0.0)):
+        if value is None:
+            continue
+        if math.isnan(value) or not value > lo or (opt != "--duration" and not math.isfinite(value)):
+            return f"{opt} must be a finite number > {lo:g} (got {value})"
+    from hale_sitl.cli_plant import _link_problem
+
+    held: list = []
+    try:
+        for opt, url in (("--hil", args.hil), ("--gcs", None if args.no_gcs else args.gcs)):
+            if url is not None:
+                problem = _link_problem(opt, url, held)  # parsed, host resolved, a listening port tried
+                if problem:
+                    return problem
+    finally:
+        for sock in held:
+            sock.close()
+    if not Path(args.gains).is_file():
+        return f"--gains {args.gains}: no such file"
+    if args.log_dir is not None:
+        problem = writable_folder_problem("--log-dir", args.log_dir)
+        if problem:
+            return problem
+    if args.signing_passphrase_file is not None:
+        from hale_sitl.mavlink.signing import key_from_file
+
+        try:
+            key_from_file(args.signing_passphrase_file)
+        except ValueError as e:
+            return str(e)
+        if args.no_gcs:
+            return "--signing-passphrase-file signs the GCS link: drop --no-gcs"
+    if args.hil_signing_passphrase_file is not None:
+        from hale_sitl.mavlink.signing import key_from_file
+
+        try:
+            key_from_file(args.hil_signing_passphrase_file)
+        except ValueError as e:
+            return str(e).replace("--signing-passphrase-file", "--hil-signing-passphrase-file", 1)
+    return None
 
 
 class _GcsEvents(Events):
@@ -97,7 +167,15 @@ class Autopilot:
         self.epoch_s = time.time()
         self.events = _GcsEvents()
         self.mode0 = modes.parse_mode(args.mode)
-        self.controller = Controller(schedule, args.feedback)
+        self.feedback = args.feedback
+        self.controller = Controller(schedule, "full" if args.feedback == "estimated" else args.feedback)
+        self.estimator = None
+        if args.feedback == "estimated":
+            from .estimator import Estimator
+
+            self.estimator = Estimator(schedule, declination_rad=math.radians(args.declination),
+                                       events=self._estimator_event)
+        self.wing_layout_checked = False
         self.builder = MeasurementBuilder(schedule)
         self.flight = FlightManager(schedule.index("psi"), mode=self.mode0, armed=not args.disarmed,
                                     airspeed_m_s=args.airspeed or float(np.median(schedule.speeds_m_s)),
@@ -108,7 +186,13 @@ class Autopilot:
 
         self.tlogs = [TlogWriter(log_dir / "autopilot-hil.tlog", epoch_s=self.epoch_s)]
         elastic_rate = args.state_rate if args.feedback == "full" else None
-        self.hil = HilClient(args.hil, tlog=self.tlogs[0], state_rate_hz=args.state_rate, elastic_rate_hz=elastic_rate)
+        state_rate = None if args.feedback == "estimated" else args.state_rate  # no ground truth asked
+        self.hil = HilClient(args.hil, tlog=self.tlogs[0], state_rate_hz=state_rate, elastic_rate_hz=elastic_rate)
+        if args.hil_signing_passphrase_file:
+            from hale_sitl.mavlink.signing import key_from_file
+
+            self.hil.transport.set_signing_key(key_from_file(args.hil_signing_passphrase_file),
+                                               unsigned_allowed=frozenset())
         self.services = None
         if not args.no_gcs:
             self.tlogs.append(TlogWriter(log_dir / "autopilot-gcs.tlog", epoch_s=self.epoch_s))
@@ -122,6 +206,7 @@ class Autopilot:
         self.failsafe = False
         self.started = False
         self.airspeed_set = args.airspeed is not None
+        self._log_estimator = self.estimator is not None  # the log's columns are fixed at start
         self.log = AutopilotLog(log_dir, self._columns())
         self.stop_reason = ""
         self._pace_anchor = None  # (wall, sim) the pacing counts from
@@ -161,26 +246,57 @@ class Autopilot:
                       on_change=setting("waypoint_radius_m")),
             Parameter("WP_LOITER_RAD", S.loiter_radius_m, 200.0, 20000.0, description="Loiter radius [m]",
                       on_change=setting("loiter_radius_m")),
-            Parameter("AP_FEEDBACK", 0 if self.args.feedback == "full" else 1, 0, 1, is_int=True,
-                      description="LQR feedback: 0 full (rigid + elastic), 1 rigid body only (destabilising)",
-                      on_change=lambda _n, v: self.set_feedback("rigid" if v else "full")),
+            Parameter("AP_FEEDBACK", AP_FEEDBACK[self.args.feedback], 0, 2, is_int=True,
+                      description="LQR feedback: 0 full state from the plant's truth, 1 rigid body only on truth "
+                                  "(destabilising), 2 full state estimated from the sensors",
+                      on_change=lambda _n, v: self.set_feedback(FEEDBACK_OF[int(v)])),
             Parameter("LOG_DECIMATE", 1, 1, 250, is_int=True,
                       description="Autopilot log: one row every N sensor periods",
                       on_change=lambda _n, v: setattr(self, "log_every", int(v))),
         ])
-        link = open_link(url, tlog=tlog)
+        from hale_sitl.mavlink.signing import key_from_file, warn_if_exposed
+
+        key = key_from_file(self.args.signing_passphrase_file) if self.args.signing_passphrase_file else None
+        warn_if_exposed("hale-autopilot", "--gcs", url, key)
+        link = open_link(url, tlog=tlog, signing_key=key)
         return VehicleServices(link, params, self.snapshot, custom_mode=self.mode0, handler=self.flight,
                                epoch_s=self.epoch_s, vehicle_name=f"hale-autopilot-{self.schedule.aircraft_name}")
 
+    def _estimator_event(self, text: str, critical: bool = False) -> None:
+        self.events.say(text, M.MAV_SEVERITY_CRITICAL if critical else M.MAV_SEVERITY_WARNING)
+
     def set_feedback(self, feedback: str) -> None:
-        if feedback == "full" and ELASTIC_MSG_ID not in self.hil.requests:
-            self.hil.requests[ELASTIC_MSG_ID] = 1e6 / self.args.state_rate
+        if feedback == "estimated":
+            if self.estimator is None:
+                if self.schedule.estimator is None:
+                    self.events.say(f"no estimator in {self.schedule.source}: feedback stays {self.feedback}",
+                                    M.MAV_SEVERITY_WARNING)
+                    return
+                from .estimator import Estimator
+
+                self.estimator = Estimator(self.schedule, declination_rad=math.radians(self.args.declination),
+                                           events=self._estimator_event)
+            self.feedback = feedback
+            self.controller.feedback = "full"
+            self._warn_feedback()
+            return
+        from pymavlink.dialects.v20 import common as _M
+
+        self.hil.requests.setdefault(_M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 1e6 / self.args.state_rate)
+        if feedback == "full":
+            self.hil.requests.setdefault(ELASTIC_MSG_ID, 1e6 / self.args.state_rate)
+        self.hil.forget_acks()
+        self._truth_asked_at = self.hil.time_s
+        self._previous_feedback = self.feedback
+        self.feedback = feedback
         self.controller.feedback = feedback
         self._warn_feedback()
 
     def _warn_feedback(self) -> None:
         fb = self.controller.feedback
-        if fb == "rigid":
+        if self.feedback == "estimated":
+            self.events.say("Estimated feedback: rigid body + elastic state from the sensors (EKF + modal KF)")
+        elif fb == "rigid":
             worst = self.schedule.document.get("designs", [{}])
             lam = [max((e[0] for e in d.get("rigid", {}).get("closed_loop_eigenvalues_on_complete", [[0, 0]])),
                        default=0.0) for d in worst]
@@ -220,25 +336,41 @@ class Autopilot:
         return (["t", "mode", "armed", "airspeed_m_s", "alt_m", "north_m", "east_m",
                  "nav_roll_rad", "nav_pitch_rad", "nav_heading_rad", "alt_ref_m", "airspeed_ref_m_s",
                  "scheduled_speed_m_s"] + [f"cmd_{i}" for i in range(7)]
-                + [f"z_{n}" for n in self.schedule.measured_names])
+                + [f"z_{n}" for n in self.schedule.measured_names]
+                + (self.estimator.log_names() if self._log_estimator else []))
 
     # ---------------------------------------------------------- loop
     def step(self, fr) -> None:
         """Answer one HIL_SENSOR."""
         self.imu = fr.imu
         t = fr.time_usec * 1e-6
-        state = fr.state
-        if state is None:  # before the first HIL_STATE_QUATERNION: hold the trim
+        est = self.estimator
+        est_m = None
+        if est is not None:
+            self._check_wing_layout(fr)
+            est_m = est.update(t, fr.imu, fr.gps, fr.wing)
+        if self.feedback != "estimated" and fr.state is None and est_m is not None:
+            # switched to truth feedback: fly on the estimate until the truth arrives, or go back
+            if t - getattr(self, "_truth_asked_at", t) > TRUTH_WAIT_S:
+                self.events.say(f"no ground truth from the plant (--no-truth?): feedback back to estimated",
+                                M.MAV_SEVERITY_WARNING)
+                self.set_feedback("estimated")
+        use_est = est_m is not None and (self.feedback == "estimated" or fr.state is None)
+        state = est.state_record(fr.imu) if use_est else fr.state
+        if state is None:  # before the first HIL_STATE_QUATERNION (or GPS fix): hold the trim
             v = self.args.airspeed or float(np.median(self.schedule.speeds_m_s))
             self.controls = self.controller.trim_controls(v)
+            if est is not None:
+                est.applied(self.controls * self.controller.scale, v)
             self.hil.send_controls(fr.time_usec, self.controls, armed=self.flight.armed)
             return
-        self.frame_state, self.frame_elastic = state, fr.elastic
+        self.frame_state = state
+        self.frame_elastic = _estimated_tips(self.schedule, est_m.z) if use_est else fr.elastic
         if self.flight.frame is None:
             self.flight.set_home(state.lat_deg, state.lon_deg, state.alt_m)
             if self.services is not None:
                 self.services.set_home(state.lat_deg, state.lon_deg, state.alt_m)
-            self._check_compatible(state, fr.elastic)
+            self._check_compatible(state, None if use_est else fr.elastic)
         if not self.started:
             self.started = True
             if not self.airspeed_set:
@@ -247,7 +379,7 @@ class Autopilot:
             self.events.say(f"Autopilot flying: mode {modes.mode_name(self.flight.mode)}, "
                             f"{'armed' if self.flight.armed else 'disarmed'}{joined}")
             self._warn_feedback()
-        m = self.builder.build(t, state, fr.elastic, self.flight.frame)
+        m = est_m if use_est else self.builder.build(t, state, fr.elastic, self.flight.frame)
         self.meas = m
         targets = self.flight.targets(m)
         if self.flight.reset_requested:
@@ -258,6 +390,8 @@ class Autopilot:
         if self.flight.mode == modes.MANUAL:
             controls = self._manual(m)
         self.controls = controls
+        if est is not None:
+            est.applied(controls * self.controller.scale, m.airspeed_m_s)
         self._pace(t)
         self.hil.send_controls(fr.time_usec, controls, armed=self.flight.armed)
         self._n_steps += 1
@@ -266,7 +400,8 @@ class Autopilot:
         self.log.append(np.concatenate([[t, self.flight.mode, self.flight.armed, m.airspeed_m_s, m.alt_m, m.north_m,
                                          m.east_m, out.nav_roll_rad, out.nav_pitch_rad, out.nav_heading_rad,
                                          out.altitude_ref_m, out.airspeed_ref_m_s, out.scheduled_speed_m_s],
-                                        controls, m.z]))
+                                        controls, m.z]
+                                       + ([self.estimator.log_values()] if self._log_estimator else [])))
 
     def _pace(self, t: float) -> None:
         """Real-time pacing of a lockstep loop: the plant waits for our answer."""
@@ -293,6 +428,19 @@ class Autopilot:
         if not self.flight.armed:
             c[:4] = 0.0
         return c
+
+    def _check_wing_layout(self, fr) -> None:
+        """The plant's wing channels must be the ones the estimator was designed for (once)."""
+        if self.wing_layout_checked or fr.wing is None:
+            return
+        from hale_sitl.mavlink.wingsens import layout_id
+
+        self.wing_layout_checked = True
+        want = layout_id(self.schedule.estimator.wing_channels)
+        if fr.wing_layout != want or len(fr.wing) != len(self.schedule.estimator.wing_channels):
+            raise ScheduleError(f"{self.schedule.source}: the plant's wing sensors ({len(fr.wing)} channels, layout "
+                                f"{fr.wing_layout:06x}) are not the ones the estimator was designed for "
+                                f"({', '.join(self.schedule.estimator.wing_channels)}, layout {want:06x})")
 
     def _check_compatible(self, state, elastic_sample) -> None:
         kw = {"altitude_m": state.alt_m}
@@ -357,8 +505,24 @@ class Autopilot:
             t.close()
 
 
+def _estimated_tips(schedule, z):
+    """Tip deflection and twist of the estimate (ELASTIC-like record for the GCS's NAMED_VALUE_FLOATs)."""
+    from types import SimpleNamespace
+
+    Ub, Pt = schedule.tip_bending_shape, schedule.tip_torsion_shape
+    nb, nt = schedule.n_bending, schedule.n_torsion
+    ix = schedule.index
+    q = lambda side, n: np.array([z[ix(f"{side}{k + 1}")] for k in range(n)])  # noqa: E731
+    return SimpleNamespace(tip_deflection_r_m=float(Ub @ q("q_r", nb)), tip_deflection_l_m=float(Ub @ q("q_l", nb)),
+                           tip_twist_r_rad=float(Pt @ q("xi_r", nt)), tip_twist_l_rad=float(Pt @ q("xi_l", nt)))
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    problem = check_args(args)
+    if problem:
+        print(f"hale-autopilot: error: {problem}", file=sys.stderr)
+        return 2
     try:
         modes.parse_mode(args.mode)
         schedule = GainSchedule.load(args.gains)
@@ -389,7 +553,8 @@ def main(argv=None) -> int:
     c = ap.hil.counters
     print(json.dumps({"autopilot_exit": code, "stopped_by": ap.stop_reason, "frames": ap.hil.frames,
                       "sim_time_s": ap.hil.time_s, "hil_received": c.received, "hil_dropped": c.dropped,
-                      "log_dir": str(log_dir)}), file=sys.stderr)
+                      "log_dir": str(log_dir),
+                      **(ap.services.link_counters("gcs") if ap.services is not None else {})}), file=sys.stderr)
     return code
 
 

@@ -1,4 +1,4 @@
-"""Command line: ``hale-sitl analyze | design | respond | flutter | plant | fly``."""
+"""Command line: ``hale-sitl analyze | design | respond | flutter | plant | fly | replay``."""
 
 from __future__ import annotations
 
@@ -15,8 +15,9 @@ def _modes(text: str) -> tuple[int, int]:
         nb, nt = (int(v) for v in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError("--modes takes two integers, bending,torsion (e.g. 2,2)") from None
-    if not (0 <= nb <= 8 and 0 <= nt <= 20):
-        raise argparse.ArgumentTypeError("--modes: 0..8 bending and 0..20 torsion modes")
+    if not (1 <= nb <= 8 and 0 <= nt <= 20):
+        raise argparse.ArgumentTypeError("--modes: 1..8 bending and 0..20 torsion modes (the equations need "
+                                         "at least one bending mode)")
     return nb, nt
 
 
@@ -48,11 +49,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=50.0, help="forward speed V_X [m/s] (default 50)")
     p.add_argument("--altitude", type=float, default=18000.0, help="altitude [m] (default 18000)")
     p.add_argument("--json", action="store_true", help="print one JSON document instead of tables")
-    p.set_defaults(func=cmd_analyze)
-    from . import cli_analyses, cli_fly, cli_plant  # they use add_aircraft_args from here
+    from . import cli_analyses, cli_fly, cli_plant, cli_replay  # they use add_aircraft_args from here
 
-    for mod in (cli_analyses, cli_plant, cli_fly):
+    p.set_defaults(func=cli_analyses.checked(cmd_analyze))  # bad input: one line, exit 2, before any work
+    cli_analyses.one_line_errors(p, "hale-sitl analyze")
+
+    for mod in (cli_analyses, cli_plant, cli_fly, cli_replay):
         mod.add_subcommands(sub)
+    cli_analyses.one_line_errors(sub.choices["fly"], "hale-sitl fly")
     return ap
 
 
@@ -63,6 +67,9 @@ def main(argv=None) -> int:
     except (AircraftError, TrimError, ValueError) as exc:
         print(f"hale-sitl {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"hale-sitl {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

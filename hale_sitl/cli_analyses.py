@@ -6,13 +6,176 @@ The main CLI calls :func:`add_subcommands`; the module also runs on its own::
     python -m hale_sitl.cli_analyses design --speeds 40,45,50,55,60 --out gains.json   # gain schedule
     python -m hale_sitl.cli_analyses respond --out-dir figs --duration 20
     python -m hale_sitl.cli_analyses flutter --altitudes 0:28000:1000 --json
+
+Bad input (numbers out of range or not finite, files that cannot be read,
+outputs that cannot be written) is refused in one line on stderr with exit
+status 2 before any computation (:func:`check_args`); ``analyze`` uses the
+same checks.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+from pathlib import Path
+
+EXIT_USAGE = 2
+MAX_RESPONSE_SAMPLES = 2_000_000
+"""``respond``: duration / dt above this is refused (memory)."""
+MAX_ALTITUDES = 1000
+MIN_FLUTTER_TOL_M_S = 1e-4
+
+
+def one_line_errors(parser: argparse.ArgumentParser, prog: str) -> argparse.ArgumentParser:
+    """Make ``parser.error`` (bad flags, bad numbers) print one line and exit 2."""
+    def error(message):
+        print(f"{prog}: error: {message}", file=sys.stderr)
+        sys.exit(EXIT_USAGE)
+
+    parser.error = error
+    return parser
+
+
+def writable_folder_problem(opt: str, path) -> str | None:
+    """Why files cannot be written in folder ``path`` (created if missing), or
+    None; nothing is created (see ``cli_plant``)."""
+    from .cli_plant import _writable_folder_problem
+
+    return _writable_folder_problem(opt, path)
+
+
+def writable_file_problem(opt: str, path) -> str | None:
+    """Why file ``path`` cannot be written (its folder must exist), or None;
+    nothing is created."""
+    p = Path(path)
+    if p.is_dir():
+        return f"{opt} {p}: is a folder"
+    parent = p.absolute().parent
+    if not parent.is_dir():
+        return f"{opt} {p}: folder {parent} does not exist"
+    return writable_folder_problem(opt, parent)
+
+
+def flight_condition_problem(speed_m_s: float | None, altitude_m: float | None, speed_opt: str = "--speed") -> str | None:
+    """Airspeed and altitude the model can trim at: finite, altitude inside
+    the standard atmosphere, 0 < speed < Mach 0.9 (said as Mach)."""
+    from .cli_plant import ALTITUDE_RANGE_M, MAX_MACH
+
+    if altitude_m is not None:
+        lo, hi = ALTITUDE_RANGE_M
+        if not math.isfinite(altitude_m):
+            return f"--altitude must be finite (got {altitude_m})"
+        if not lo <= altitude_m <= hi:
+            return (f"--altitude {altitude_m:g} m is outside the standard atmosphere "
+                    f"({lo / 1000:g} km .. {hi / 1000:g} km)")
+    if speed_m_s is None:
+        return None
+    if not math.isfinite(speed_m_s):
+        return f"{speed_opt} must be finite (got {speed_m_s})"
+    if not speed_m_s > 0:
+        return f"{speed_opt} must be a positive airspeed [m/s] (got {speed_m_s:g})"
+    from .environment.atmosphere import air_data
+
+    alt = 18000.0 if altitude_m is None else altitude_m
+    mach = speed_m_s / air_data(alt).speed_of_sound_m_s
+    if mach >= MAX_MACH:
+        return f"{speed_opt} {speed_m_s:g} is Mach {mach:.2f} at {alt:g} m: beyond the model's Mach {MAX_MACH:g}"
+    return None
+
+
+def _positive(opt: str, value, allow_zero: bool = False) -> str | None:
+    if value is None:
+        return None
+    ok = math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+    return None if ok else f"{opt} must be a finite number {'>=' if allow_zero else '>'} 0 (got {value})"
+
+
+def check_args(args) -> str | None:
+    """The first problem with the options of ``analyze``, ``design``,
+    ``respond`` or ``flutter`` (one line), or None.  Cheap, creates nothing."""
+    cmd = args.command
+    if getattr(args, "aircraft", None) is not None and not Path(args.aircraft).is_file():
+        return f"--aircraft {args.aircraft}: no such file"
+    alt = getattr(args, "altitude", None)
+    if cmd == "design" and getattr(args, "speeds", None):
+        for v in args.speeds:
+            problem = flight_condition_problem(v, alt, "--speeds")
+            if problem:
+                return problem
+    elif cmd in ("analyze", "design", "respond"):
+        problem = flight_condition_problem(getattr(args, "speed", None), alt)
+        if problem:
+            return problem
+    if cmd == "design" and args.out:
+        return writable_file_problem("--out", args.out)
+    if cmd == "respond":
+        for opt, value in (("--duration", args.duration), ("--dt", args.dt)):
+            problem = _positive(opt, value)
+            if problem:
+                return problem
+        if not math.isfinite(args.sideslip):
+            return f"--sideslip must be finite (got {args.sideslip})"
+        if args.duration / args.dt > MAX_RESPONSE_SAMPLES:
+            return (f"--duration {args.duration:g} s at --dt {args.dt:g} s is {args.duration / args.dt:.3g} "
+                    f"samples (at most {MAX_RESPONSE_SAMPLES:g})")
+        return writable_folder_problem("--out-dir", args.out_dir)
+    if cmd == "flutter":
+        return _flutter_problem(args)
+    return None
+
+
+def _flutter_problem(args) -> str | None:
+    from .cli_plant import ALTITUDE_RANGE_M
+
+    try:
+        spec = args.altitudes
+        if ":" in spec:
+            a, b, step = (float(v) for v in spec.split(":"))
+            if not all(math.isfinite(v) for v in (a, b, step)) or step <= 0 or b < a:
+                return f"--altitudes {spec}: start:stop:step needs finite numbers, step > 0 and stop >= start"
+            if (b - a) / step + 1 > MAX_ALTITUDES:
+                return f"--altitudes {spec}: more than {MAX_ALTITUDES} altitudes"
+            alts = [a, b]
+        else:
+            alts = [float(v) for v in spec.split(",") if v.strip()]
+    except ValueError:
+        return f"--altitudes {args.altitudes!r}: expected start:stop:step or a comma list of altitudes [m]"
+    if not alts:
+        return "--altitudes: no altitude given"
+    lo, hi = ALTITUDE_RANGE_M
+    for h in alts:
+        if not (math.isfinite(h) and lo <= h <= hi):
+            return f"--altitudes: {h:g} m is outside the standard atmosphere ({lo / 1000:g} km .. {hi / 1000:g} km)"
+    for opt, value in (("--v-start", args.v_start), ("--coarse-step", args.coarse_step), ("--tol", args.tol)):
+        problem = _positive(opt, value)
+        if problem:
+            return problem
+    if args.tol < MIN_FLUTTER_TOL_M_S:
+        return f"--tol must be at least {MIN_FLUTTER_TOL_M_S:g} m/s (got {args.tol:g})"
+    problem = _positive("--omega-min", args.omega_min, allow_zero=True)
+    if problem:
+        return problem
+    if args.workers is not None and args.workers < 1:
+        return f"--workers must be >= 1 (got {args.workers})"
+    if args.plot:
+        return writable_file_problem("--plot", args.plot)
+    return None
+
+
+def checked(cmd):
+    """``cmd`` run only when :func:`check_args` finds nothing (else one line, exit 2)."""
+    def run(args) -> int:
+        problem = check_args(args)
+        if problem:
+            print(f"hale-sitl {args.command}: error: {problem}", file=sys.stderr)
+            return EXIT_USAGE
+        return cmd(args)
+
+    run.__name__ = run.__qualname__ = getattr(cmd, "__name__", "run")
+    run.__doc__ = cmd.__doc__
+    return run
 
 
 def _mode_counts(args) -> tuple[int, int]:
@@ -101,7 +264,25 @@ def cmd_design_schedule(args) -> int:
               f"{tr['elevator_hat']:8.4f} | {_max_re(d['full']['closed_loop_eigenvalues']):11.4f} "
               f"{_max_re(d['rigid']['closed_loop_eigenvalues_on_complete']):12.4f}")
     print("max Re > 0: that feedback does not stabilise the complete (flexible) aircraft at that speed")
+    if "estimator" in doc:
+        _print_observability(doc["estimator"])
     return 0
+
+
+def _print_observability(est: dict) -> None:
+    """The estimator's observability report: per mode, how many noise sigmas the sensors see."""
+    print(f"\nObservability of the Kalman filter's model ({len(est['measurement_names'])} measurements: "
+          f"{', '.join(est['measurement_names'])})")
+    print("snr: || R^-1/2 C v || of the mode at its largest acceptable (Bryson) size; 0 = unobservable")
+    for rep in est["observability"]:
+        print(f"V = {rep['speed_m_s']:g} m/s")
+        print(f"  {'mode [rad/s]':>13} {'zeta':>7} {'dominant':>9} {'snr':>8}  best sensor")
+        for m in rep["modes"]:
+            print(f"  {m['frequency_rad_s']:13.3f} {m['damping']:7.3f} {m['dominant']:>9} {m['snr']:8.1f}  "
+                  f"{m['best_sensor']}")
+        sig = rep["sigma"]
+        el = {k: v for k, v in sig.items() if k.startswith(("q_", "xi_"))}
+        print("  steady-state 1-sigma error: " + ", ".join(f"{k} {v:.2g}" for k, v in el.items()))
 
 
 def cmd_design(args) -> int:
@@ -151,8 +332,10 @@ def cmd_respond(args) -> int:
     lin = response.linear_response(fa, lc.A, lc.B, design.G, lc.trim, x_init, t)
     print("linear response done; integrating the nonlinear plant...", file=sys.stderr)
     nl = None if args.linear_only else response.nonlinear_response(fa, design.G, lc.trim, x_init, t)
-    paths = response.plot_responses(lin, nl, args.out_dir,
-                                    f"  (v1(0) = {args.sideslip} m/s, V_X = {args.speed} m/s, full-state LQR)")
+    from .plots import plot_responses
+
+    paths = plot_responses(lin, nl, args.out_dir,
+                           f"  (v1(0) = {args.sideslip} m/s, V_X = {args.speed} m/s, full-state LQR)")
     for p in paths:
         print(p)
     if nl is not None:
@@ -170,16 +353,21 @@ def cmd_flutter(args) -> int:
     models = ("complete", "restrained") if args.model == "both" else (args.model,)
     pts = flutter.flutter_vs_altitude(fa, alts, models, v_start=args.v_start, coarse_step=args.coarse_step,
                                       tol=args.tol, omega_min=args.omega_min, workers=args.workers,
-                                      progress=None if args.quiet else sys.stderr)
+                                      progress=None if args.quiet else
+                                      (lambda p, k, n: print(flutter.progress_line(p, k, n), file=sys.stderr,
+                                                             flush=True)))
     doc = flutter.points_to_json(pts)
     if args.plot:
-        flutter.plot_flutter(pts, args.plot)
+        from .plots import plot_flutter
+
+        plot_flutter(pts, args.plot)
         print(f"plot written to {args.plot}", file=sys.stderr)
     if args.json:
         json.dump(doc, sys.stdout)
         sys.stdout.write("\n")
         return 0
-    print(f"{'h [km]':>7} | {'complete V_F [m/s]':>18} {'w_F [rad/s]':>11} | {'restrained V_F':>14} {'w_F':>8}")
+    print(f"{'h [km]':>7} | {'complete V_F [m/s]':>18} {'w_F [rad/s]':>11} | {'restrained V_F':>18} {'w_F':>11} | "
+          "crossing mode, complete; restrained (by energy, hale_sitl/analysis/eigen.py)")
     for e in doc["points"]:
         def cell(m):
             r = e.get(m)
@@ -187,7 +375,9 @@ def cmd_flutter(args) -> int:
                 s = e.get(m + "_search")
                 return f"{'none <= ' + format(s['searched_m_s'][1], '.0f') if s else '-':>18} {'':>11}"
             return f"{r['speed_m_s']:18.1f} {r['frequency_rad_s']:11.2f}"
-        print(f"{e['altitude_m'] / 1000:7.1f} | {cell('complete')} | {cell('restrained')}")
+
+        modes = "; ".join((e.get(m) or {}).get("mode", "-") for m in ("complete", "restrained"))
+        print(f"{e['altitude_m'] / 1000:7.1f} | {cell('complete')} | {cell('restrained')} | {modes}")
     return 0
 
 
@@ -205,7 +395,8 @@ def add_subcommands(subparsers) -> None:
                    help="single speed: model the saved gains are designed on (default complete = full feedback)")
     p.add_argument("--out", default=None, help="write the gains document (or the schedule) here")
     p.add_argument("--json", action="store_true", help="print the document on stdout instead of a table")
-    p.set_defaults(func=cmd_design)
+    p.set_defaults(func=checked(cmd_design))
+    one_line_errors(p, "hale-sitl design")
 
     p = subparsers.add_parser("respond", help="closed-loop response to a sideslip (Figs. 2-6)")
     _common(p)
@@ -216,7 +407,8 @@ def add_subcommands(subparsers) -> None:
     p.add_argument("--dt", type=float, default=0.01, help="output step [s]")
     p.add_argument("--out-dir", default="response_figures")
     p.add_argument("--linear-only", action="store_true")
-    p.set_defaults(func=cmd_respond)
+    p.set_defaults(func=checked(cmd_respond))
+    one_line_errors(p, "hale-sitl respond")
 
     p = subparsers.add_parser("flutter", help="flutter speed against altitude (Fig. 7)")
     _common(p)
@@ -230,7 +422,8 @@ def add_subcommands(subparsers) -> None:
     p.add_argument("--plot", default=None, help="write a Fig. 7-like PNG here")
     p.add_argument("--json", action="store_true", help="one JSON document on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.set_defaults(func=cmd_flutter)
+    p.set_defaults(func=checked(cmd_flutter))
+    one_line_errors(p, "hale-sitl flutter")
 
 
 def main(argv=None) -> int:

@@ -50,7 +50,9 @@ def add_subcommands(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (0)")
     p.add_argument("--no-noise", action="store_true", help="sensor noise off")
     p.add_argument("--gains", metavar="FILE", help="gain schedule (default: designed on the fly and cached)")
-    p.add_argument("--feedback", choices=("full", "rigid"), default="full", help="LQR feedback (full)")
+    p.add_argument("--feedback", choices=("estimated", "full", "rigid"), default="estimated",
+                   help="LQR feedback: estimated (default) flies on the sensors alone and runs the plant with "
+                        "--no-truth; full / rigid use the plant's ground truth (rigid destabilises)")
     p.add_argument("--mode", default="CRUISE", help="initial flight mode, armed (CRUISE)")
     p.add_argument("--perturb", default=None, metavar="NAME=VALUE,...",
                    help="initial body-velocity deviations from trim (u v w [m/s], p q r [rad/s]), e.g. v=20")
@@ -61,6 +63,10 @@ def add_subcommands(subparsers) -> argparse.ArgumentParser:
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--speed-factor", type=float, default=1.0, metavar="F", help="pace at F x real time (1)")
     pace.add_argument("--fast", action="store_true", help="as fast as it goes")
+    p.add_argument("--signing-passphrase-file", metavar="FILE",
+                   help="MAVLink 2 signing on the autopilot's GCS link (MAVProxy: signing key PASSPHRASE)")
+    p.add_argument("--hil-signing-passphrase-file", metavar="FILE",
+                   help="sign the HIL link between the plant and the autopilot too")
     p.set_defaults(func=run_fly)
     return p
 
@@ -79,8 +85,49 @@ def _check_args(args) -> str | None:
         parse_mode(args.mode)
     except ValueError as e:
         return str(e)
+    from .cli_analyses import flight_condition_problem, writable_folder_problem
+
+    problem = flight_condition_problem(args.speed, args.altitude) or writable_folder_problem(
+        "--log-dir", args.log_dir or "logs")
+    if problem:
+        return problem
+    if not (-90.0 <= args.lat <= 90.0 and -180.0 <= args.lon <= 180.0):
+        return f"--lat must be -90 .. 90 deg and --lon -180 .. 180 deg (got {args.lat:g}, {args.lon:g})"
+    if args.seed < 0:
+        return f"--seed must be >= 0 (got {args.seed})"
+    if args.aircraft is not None and not Path(args.aircraft).is_file():
+        return f"--aircraft {args.aircraft}: no such file"
+    from .cli_plant import parse_perturb
+
+    try:
+        parse_perturb(args.perturb)
+    except ValueError as e:
+        return str(e)
+    if args.signing_passphrase_file is not None:
+        from .mavlink.signing import key_from_file
+
+        try:
+            key_from_file(args.signing_passphrase_file)
+        except ValueError as e:
+            return str(e)
+        if args.no_gcs:
+            return "--signing-passphrase-file signs the autopilot's GCS link: drop --no-gcs"
+    if args.hil_signing_passphrase_file is not None:
+        from .mavlink.signing import key_from_file
+
+        try:
+            key_from_file(args.hil_signing_passphrase_file)
+        except ValueError as e:
+            return str(e).replace("--signing-passphrase-file", "--hil-signing-passphrase-file", 1)
     if args.gains and not Path(args.gains).is_file():
         return f"--gains {args.gains}: no such file"
+    if args.gains:  # its content too: the autopilot would refuse it only after the plant's trim
+        from autopilot.schedule import GainSchedule, ScheduleError
+
+        try:
+            GainSchedule.load(args.gains)
+        except (ScheduleError, ValueError) as e:
+            return str(e)
     return None
 
 
@@ -118,8 +165,12 @@ def run_fly(args) -> int:
         plant_cmd += ["--aircraft", args.aircraft]
     if args.no_noise:
         plant_cmd.append("--no-noise")
+    if args.feedback == "estimated":  # what flight hardware has: no HIL_STATE_QUATERNION, no ELASTIC
+        plant_cmd.append("--no-truth")
     if args.perturb:
         plant_cmd += ["--perturb", args.perturb]
+    if args.hil_signing_passphrase_file:
+        plant_cmd += ["--hil-signing-passphrase-file", str(Path(args.hil_signing_passphrase_file).absolute())]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     summary_file = log_dir / SUMMARY_NAME
     summary_file.unlink(missing_ok=True)
@@ -150,6 +201,10 @@ def run_fly(args) -> int:
             if not args.fast:
                 ap_cmd += ["--pace", repr(args.speed_factor)]
             ap_cmd += ["--no-gcs"] if args.no_gcs else ["--gcs", args.gcs]
+            if args.signing_passphrase_file:
+                ap_cmd += ["--signing-passphrase-file", str(Path(args.signing_passphrase_file).absolute())]
+            if args.hil_signing_passphrase_file:
+                ap_cmd += ["--hil-signing-passphrase-file", str(Path(args.hil_signing_passphrase_file).absolute())]
             autopilot = subprocess.Popen(ap_cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=env)
         plant.wait()
     finally:

@@ -8,7 +8,8 @@ Usage::
         [--lat 47.397742] [--lon 8.545594] [--perturb NAME=VALUE[,...]]
         [--duration S] [--log-dir DIR] [--seed N] [--no-noise]
         [--elastic-rate HZ] [--connect-timeout S] [--stall-timeout S]
-        [--link-timeout S] [--ready-file PATH]
+        [--link-timeout S] [--ready-file PATH] [--signing-passphrase-file FILE] [--truth-rate HZ]
+        [--hil-signing-passphrase-file FILE]
 
 * ``--hil URL`` (e.g. ``tcpin:127.0.0.1:4560``, PX4's default, or
   ``udpin:127.0.0.1:4560``): the HIL link to an autopilot; default mode then
@@ -40,6 +41,16 @@ Usage::
   ends normally or on SIGTERM, 1 for a link that cannot be opened after the
   checks (e.g. a port taken during the trim), 2 on divergence or bad input,
   3 when the autopilot link is lost, 130 on Ctrl-C.
+* ``--signing-passphrase-file FILE``: MAVLink 2 signing on the GCS link, key =
+  SHA-256 of the passphrase in FILE (MAVProxy: ``signing key PASSPHRASE``);
+  unsigned or badly signed messages that change anything are refused and
+  counted (``gcs_refused_*`` in the summary), telemetry is signed.  A
+  ``--gcs`` bound beyond loopback without it gets a warning.
+* ``--hil-signing-passphrase-file FILE``: sign the HIL link too (the bundled
+  autopilot takes the same option; PX4 does not sign): there nothing is taken
+  unsigned, so no one can spoof the autopilot's system id.
+* ``--truth-rate HZ``: truth-log rows per simulated second (default every
+  physics step); sizes per simulated hour in docs/runtime.md.
 * Bad input is refused in one line on stderr, exit 2, before the trim and
   before anything is created on disk: connection strings (parsed, host
   resolved, the ``udpin``/``tcpin`` port tried), ``--log-dir`` and the ready
@@ -78,6 +89,9 @@ def add_subcommands(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("plant", help="run the simulated aircraft (plant) with its HIL and GCS links",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--hil", metavar="URL", help="HIL link to an autopilot (tcpin:/udpin:/udpout:HOST:PORT)")
+    p.add_argument("--no-truth", action="store_true",
+                   help="send neither HIL_STATE_QUATERNION nor ELASTIC on the HIL link: the autopilot gets what "
+                        "flight hardware has (IMU, GPS, air data, the WINGSENS wing sensors)")
     p.add_argument("--hil-sysid", type=int, metavar="N",
                    help="the autopilot's MAVLink system id (1..255): only its actuator messages and commands are "
                         "taken (default: lock onto the first autopilot HEARTBEAT)")
@@ -115,6 +129,14 @@ def add_subcommands(subparsers) -> argparse.ArgumentParser:
                    help="real time with --hil: no actuator message this long [s] -> hold the trim command (0.5)")
     p.add_argument("--ready-file", metavar="PATH",
                    help='write {"hil": URL, "gcs": URL, "pid": N, "log_dir": DIR} here once the plant is ready')
+    p.add_argument("--signing-passphrase-file", metavar="FILE",
+                   help="MAVLink 2 signing on the GCS link with the key of this passphrase (as MAVProxy's "
+                        "`signing key PASSPHRASE`): what changes anything must be signed (docs/mavlink.md)")
+    p.add_argument("--hil-signing-passphrase-file", metavar="FILE",
+                   help="MAVLink 2 signing on the HIL link too (bundled autopilot: the same option); every message "
+                        "of the autopilot must then be signed")
+    p.add_argument("--truth-rate", type=float, default=None, metavar="HZ",
+                   help="truth-log rows per simulated second (default: every physics step; docs/runtime.md)")
     p.set_defaults(func=run_plant)
     _one_line_error(p)
     return p
@@ -229,6 +251,27 @@ def check_options(args) -> str | None:
             return f"{opt} must be > 0 s (got {value})"
     if not (math.isfinite(args.elastic_rate) and args.elastic_rate >= 0):
         return f"--elastic-rate must be a finite rate >= 0 Hz (got {args.elastic_rate})"
+    truth_rate = getattr(args, "truth_rate", None)
+    if truth_rate is not None and not (math.isfinite(truth_rate) and truth_rate > 0):
+        return f"--truth-rate must be a finite rate > 0 Hz (got {truth_rate})"
+    if getattr(args, "signing_passphrase_file", None) is not None:
+        from hale_sitl.mavlink.signing import key_from_file
+
+        try:
+            key_from_file(args.signing_passphrase_file)
+        except ValueError as e:
+            return str(e)
+        if not args.gcs:
+            return "--signing-passphrase-file signs the GCS link: give --gcs URL too"
+    if getattr(args, "hil_signing_passphrase_file", None) is not None:
+        from hale_sitl.mavlink.signing import key_from_file
+
+        try:
+            key_from_file(args.hil_signing_passphrase_file)
+        except ValueError as e:
+            return str(e).replace("--signing-passphrase-file", "--hil-signing-passphrase-file", 1)
+        if not args.hil:
+            return "--hil-signing-passphrase-file signs the HIL link: give --hil URL too"
     if args.aircraft is not None and not Path(args.aircraft).is_file():
         return f"--aircraft {args.aircraft}: no such file"
     problem = _writable_folder_problem("--log-dir", args.log_dir or "logs")
@@ -280,7 +323,7 @@ def build_parameter_store(*spec_lists):
     return store
 
 
-def attach_gcs(loop, url: str, tlog=None):
+def attach_gcs(loop, url: str, tlog=None, signing_key: bytes | None = None):
     """Make the plant of ``loop`` the vehicle on a GCS link: opens ``url``,
     registers the plant's and the loop's parameters (SIM_WIND_N/E/D,
     SIM_NOISE, SIM_SPEEDUP) and sets ``loop.gcs``.  Returns the
@@ -289,7 +332,7 @@ def attach_gcs(loop, url: str, tlog=None):
     from hale_sitl.mavlink.vehicle import VehicleServices, VehicleSnapshot
 
     plant = loop.plant
-    link = open_link(url, tlog=tlog)
+    link = open_link(url, tlog=tlog, signing_key=signing_key)
     params = build_parameter_store(plant.parameter_specs(), loop.parameter_specs())
     gcs = VehicleServices(link, params, lambda: VehicleSnapshot(
         truth=plant.output.truth, controls=_controls16(plant.output.controls)))
@@ -403,6 +446,13 @@ def run_plant(args) -> int:
     if problem:
         return fail(problem, EXIT_USAGE)
     perturb = parse_perturb(args.perturb)
+    from hale_sitl.mavlink.signing import key_from_file, warn_if_exposed
+
+    signing_key = key_from_file(args.signing_passphrase_file) if args.signing_passphrase_file else None
+    warn_if_exposed("hale-sitl plant", "--gcs", args.gcs, signing_key)
+    hil_key = key_from_file(args.hil_signing_passphrase_file) if args.hil_signing_passphrase_file else None
+    warn_if_exposed("hale-sitl plant", "--hil", args.hil, hil_key, remedy="give --hil-signing-passphrase-file "
+                    "(the bundled autopilot signs; PX4 does not) or keep it on loopback")
 
     from hale_sitl.mavlink.hil import HilLink, bound_url
     from hale_sitl.mavlink.tlog import TlogWriter
@@ -427,6 +477,8 @@ def run_plant(args) -> int:
         if not _interrupted(e):
             raise
         return fail("interrupted while building the plant", EXIT_INTERRUPTED)
+    if args.truth_rate is not None and plant.recorder is not None:
+        plant.recorder.set_rate(args.truth_rate)
     wall_start = time.time()  # sim time 0 in the tlogs
     status = StatusLine()
     tlogs: dict = {}
@@ -438,14 +490,17 @@ def run_plant(args) -> int:
             if args.hil:
                 tlogs["hil"] = TlogWriter(log_dir / HIL_TLOG, epoch_s=wall_start)
                 hil = HilLink(args.hil, tlog=tlogs["hil"], elastic_rate_hz=args.elastic_rate,
-                              autopilot_sysid=args.hil_sysid)
+                              autopilot_sysid=args.hil_sysid, truth=not args.no_truth,
+                              wing_channels=plant.sensors.wing_set.names)
+                if hil_key is not None:  # everything of the autopilot signed, HEARTBEAT too
+                    hil.transport.set_signing_key(hil_key, unsigned_allowed=frozenset())
                 links.append(hil)
             loop = RunLoop(plant, mode, hil=hil, speed_factor=args.speed_factor, status=status,
                            connect_timeout_s=args.connect_timeout, stall_timeout_s=args.stall_timeout,
                            link_timeout_s=args.link_timeout, notice=status.notice)
             if args.gcs:
                 tlogs["gcs"] = TlogWriter(log_dir / GCS_TLOG, epoch_s=wall_start)
-                gcs = attach_gcs(loop, args.gcs, tlog=tlogs["gcs"])
+                gcs = attach_gcs(loop, args.gcs, tlog=tlogs["gcs"], signing_key=signing_key)
                 links.append(gcs.transport)
         except OSError as e:
             code = fail(f"cannot open a link: {e}")
@@ -495,7 +550,16 @@ def run_plant(args) -> int:
     if hil is not None:
         c = hil.counters
         summary.update(hil_received=c.received, hil_dropped=c.dropped, lockstep_timeouts=hil.stats.lockstep_timeouts,
-                       hil_foreign_dropped=hil.stats.foreign_dropped, hil_autopilot_sysid=hil.autopilot_sysid)
+                       hil_foreign_dropped=hil.stats.foreign_dropped, hil_autopilot_sysid=hil.autopilot_sysid,
+                       hil_sent=c.sent, hil_send_errors=c.send_errors, hil_scan_limited=c.scan_limited,
+                       hil_tlog_dropped=getattr(tlogs.get("hil"), "dropped", 0))
+        if hil.transport.signing is not None:
+            sc = hil.transport.signing.counters
+            summary.update(hil_signed_accepted=sc.accepted_signed, hil_refused_unsigned=sc.refused_unsigned,
+                           hil_refused_bad_signature=sc.refused_bad_signature, hil_refused_replay=sc.refused_replay)
+    if gcs is not None:
+        summary.update(gcs.link_counters("gcs"))
+    summary["truth_rows"] = plant.recorder.rows if plant.recorder is not None else 0
     print(json.dumps(summary), file=sys.stderr)
     try:  # the same summary as a file in the log folder (hale-sitl fly reads it)
         (log_dir / SUMMARY_NAME).write_text(json.dumps(summary) + "\n")

@@ -57,6 +57,23 @@ def test_tables_and_mode_count_option():
     assert r.returncode == 0, r.stderr
     assert "Complete model (32 states" in r.stdout and "Quasi-rigid model (12 states" in r.stdout
     assert "phugoid" in r.stdout and "Dutch roll" in r.stdout
+    sections = r.stdout.split("\n\n")
+    complete = next(s for s in sections if s.startswith("Complete model")).splitlines()[1:]
+    restrained = next(s for s in sections if s.startswith("Restrained model")).splitlines()[1:]
+    # every root of the complete model is named, rigid ones as the quasi-rigid ones, elastic ones by energy
+    assert all(row.split("ζ", 1)[1].split(maxsplit=1)[1:] for row in complete), complete
+    names = " ".join(complete)
+    assert "short period" in names and "symmetric torsion 1" in names and "antisymmetric torsion 1" in names
+    # restrained: the half-wings are uncoupled and alike, so every elastic root has a symmetric and an
+    # antisymmetric twin with the same eigenvalue
+    def shape(row):
+        label = row.split("ζ", 1)[1].split(maxsplit=1)[1]
+        side, rest = label.split(" ", 1)
+        return side, row.split("ω")[1].split("rad/s")[0].strip() + " " + rest.split("[")[0].strip()
+    rows = [shape(row) for row in restrained]
+    sym = sorted(x for side, x in rows if side == "symmetric")
+    anti = sorted(x for side, x in rows if side == "antisymmetric")
+    assert sym == anti and len(sym) == len(rows) // 2 and len(rows) >= 10  # 3 + 2 shapes, most oscillatory
 
 
 def test_bad_aircraft_file_is_a_clear_error(tmp_path):

@@ -37,7 +37,8 @@ DT = 0.004
 FLIGHT_S = 60.0
 MAV_CMD_SET_MESSAGE_INTERVAL, MAV_RESULT_ACCEPTED = 511, 0  # MAVLink common.xml
 EPOCH_S = 1.7e9  # tlog stamps = simulation time + this (a date in 2023)
-ORDER_CODES = {"HIL_GPS": 1, "HIL_STATE_QUATERNION": 2, "DEBUG_FLOAT_ARRAY": 3, "HIL_SENSOR": 4}
+ORDER_CODES = {"HIL_GPS": 1, "HIL_STATE_QUATERNION": 2, "DEBUG_FLOAT_ARRAY": 3, "WINGSENS": 4, "HIL_SENSOR": 5}
+"""Order of a period's messages; DEBUG_FLOAT_ARRAY is the ELASTIC one, WINGSENS the wing sensors'."""
 
 
 # ------------------------------------------------------------------ client
@@ -62,7 +63,7 @@ def px4_client(url, out_path, trim, duration_s, doublet=False, bad_packets=False
     c.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
                             5000, 0, 0, 0, 0, 0)
     raw = getattr(c, "port", None)
-    rec = {k: [] for k in ("sensor", "gps", "state", "elastic", "ack", "order")}
+    rec = {k: [] for k in ("sensor", "gps", "state", "elastic", "wingsens", "ack", "order")}
     pending = sorted(requests)
     last = 0
     deadline = time.monotonic() + max_wall_s
@@ -73,6 +74,8 @@ def px4_client(url, out_path, trim, duration_s, doublet=False, bad_packets=False
             continue
         idle_since = time.monotonic()
         kind = m.get_type()
+        if kind == "DEBUG_FLOAT_ARRAY" and m.name.rstrip("\x00") == "WINGSENS":
+            kind = "WINGSENS"
         if kind in ORDER_CODES:
             rec["order"].append([ORDER_CODES[kind], m.time_usec])
         if kind == "HIL_SENSOR":
@@ -105,6 +108,8 @@ def px4_client(url, out_path, trim, duration_s, doublet=False, bad_packets=False
                                  m.lat, m.lon, m.alt, m.vx, m.vy, m.vz, m.true_airspeed, m.xacc, m.yacc, m.zacc])
         elif kind == "DEBUG_FLOAT_ARRAY":
             rec["elastic"].append([m.time_usec, *m.data[:10]])
+        elif kind == "WINGSENS":
+            rec["wingsens"].append([m.time_usec, *m.data[:12]])
         elif kind == "COMMAND_ACK":
             rec["ack"].append([m.command, m.result])
     np.savez(out_path, **{k: np.array(v, dtype=float) for k, v in rec.items()})
@@ -374,6 +379,7 @@ def test_hil_sensor_is_the_last_message_of_its_period(flight):
         assert codes == sorted(codes) and len(set(codes)) == len(codes), f"period {k}: order {codes}"
         assert (gps in codes) == (k % 25 == 0)  # 10 Hz
         assert (ela in codes) == (k % 5 == 0)  # 50 Hz default
+        assert ORDER_CODES["WINGSENS"] in codes  # the wing sensors every period
     # 200 Hz ground truth on a 250 Hz period: 4 periods in 5 carry one
     assert sum(state in codes for _, codes, _ in per) == pytest.approx(FLIGHT_S * 200, abs=1)
 

@@ -5,6 +5,7 @@ Prints the machine and, measured in this one run:
 * cost of one compiled (numba) rhs call vs one plain-numpy rhs call;
 * cost of one sensor period (``Plant.step``, sensors with noise and a truth
   log) split into the physics (the compiled RK4 sub-steps) and the rest;
+  the same with a disturbance (the wind at every aerodynamic point);
 * real-time factor of the plant alone (batch, no network);
 * real-time factor of a lockstep loop over UDP on loopback against a trivial
   pymavlink controller process answering each HIL_SENSOR with
@@ -107,6 +108,17 @@ def main(argv=None) -> int:
     res["period_us"] = {"step": round(step_us, 1), "physics_rk4": round(rk4_us, 1), "rest": round(step_us - rk4_us, 1),
                         "step_real_time_factor": round(1e6 / plant.config.sensor_rate_hz / step_us, 2)}
 
+    log("sensor period with per-point wind (a 1-cosine gust at every aerodynamic point) ...")
+    from hale_sitl.environment.disturbances import OneMinusCosineGust
+
+    with tempfile.TemporaryDirectory() as log_dir:
+        plant = make_plant(PlantConfig(), fa=fa, log_dir=log_dir)
+        plant.set_disturbance(OneMinusCosineGust.of_kind("vertical", 1e6, 1.0, front_position_ned_m=(-1e3, 0, 0)))
+        g_step_us, g_rk4_us = period_split_us(plant)
+        plant.close()
+    res["period_gust_us"] = {"step": round(g_step_us, 1), "physics_rk4": round(g_rk4_us, 1),
+                             "rest": round(g_step_us - g_rk4_us, 1)}
+
     log(f"batch: {args.batch_s} s simulated ...")
     plant = make_plant(PlantConfig(), fa=fa)
     st = RunLoop(plant, "batch").run(args.batch_s)
@@ -151,6 +163,9 @@ def main(argv=None) -> int:
     pu = res["period_us"]
     print(f"period    Plant.step {pu['step']:.1f} us = physics (RK4) {pu['physics_rk4']:.1f} us + rest {pu['rest']:.1f} us "
           f"(noise on, truth log; step alone {pu['step_real_time_factor']:.1f} x real time)")
+    pg = res["period_gust_us"]
+    print(f"gust      Plant.step {pg['step']:.1f} us = physics (RK4) {pg['physics_rk4']:.1f} us + rest {pg['rest']:.1f} us "
+          f"(wind at every aerodynamic point)")
     print(f"batch     real-time factor {res['batch_real_time_factor']:.2f}  "
           f"(physics {res['physics_rate_hz']:.0f} Hz, sensors {res['sensor_rate_hz']:.0f} Hz)")
     if "lockstep_udp_real_time_factor" in res:

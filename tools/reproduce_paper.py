@@ -269,7 +269,9 @@ def main(argv=None) -> int:
         x_init = response.initial_state(fa, tc50, {"v": 20.0})
         lin_r = response.linear_response(fa, lc50.A, lc50.B, t6.full.G, tc50, x_init, t)
         nl_r = response.nonlinear_response(fa, t6.full.G, tc50, x_init, t)
-        paths = response.plot_responses(lin_r, nl_r, fig_dir, "  (v1(0) = 20 m/s, 50 m/s, full feedback)")
+        from hale_sitl.plots import plot_responses
+
+        paths = plot_responses(lin_r, nl_r, fig_dir, "  (v1(0) = 20 m/s, 50 m/s, full feedback)")
         md.append("\n## Figs. 2-6: closed-loop response to v1(0) = 20 m/s (full feedback, 50 m/s)\n")
         for p in paths:
             md.append(f"![{p.stem}](figures/{p.name})")
@@ -282,8 +284,11 @@ def main(argv=None) -> int:
 
     # -------- flutter
     alts = flutter.parse_altitudes(a.altitudes)
-    pts = flutter.flutter_vs_altitude(fa, alts)
-    flutter.plot_flutter(pts, fig_dir / "fig7_flutter.png")
+    pts = flutter.flutter_vs_altitude(fa, alts, progress=lambda p, k, n: print(flutter.progress_line(p, k, n),
+                                                                            file=sys.stderr, flush=True))
+    from hale_sitl.plots import plot_flutter
+
+    plot_flutter(pts, fig_dir / "fig7_flutter.png")
     md.append("\n## Fig. 7: flutter speed against altitude\n")
     md.append("Criterion (`hale_sitl/analysis/flutter.py`): lowest speed at which an elastic oscillatory pair "
               "(|Im| > 1 rad/s, over half of the mode's kinetic energy in the elastic velocities) crosses into "

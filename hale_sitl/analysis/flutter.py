@@ -20,56 +20,54 @@ called flutter; such rigid-body instability is reported separately
 eigenvalues are elastic, so there only the frequency test applies.
 
 Search: coarse scan upward from ``v_start`` in steps of ``coarse_step``
-(true airspeed), continuation of the trim from the previous speed, then
+(true airspeed), each trim warm-started from the previous speed's, then
 bisection of the first bracket with g(lo) <= 0 < g(hi) down to ``tol``.
-The scan stops where no trim exists (Newton and then the reference solver
-:func:`~hale_sitl.analysis.trim.trim_complete` both fail) or at Mach
-``mach_max``: those points are reported as "no flutter found below ...",
-never extrapolated.
+The scan stops where no trim exists (the warm and then a fresh start of the
+trim solver both fail) or at Mach ``mach_max``: those points are reported
+as "no flutter found below ...", never extrapolated.
 
-Speed: the kernel is the numba-compiled twin of the same physics
-(:func:`hale_sitl.model.dynamics.compiled`), trims are solved by a chord
-Newton iteration from the previous speed (checked against the reference
-trim solver in the tests and falling back to it), Jacobians are central
-differences, and altitudes run in parallel processes.
+Report: the crossing root is followed across the final bracket by
+continuity (:func:`track_root`: the critical root above and, among the
+roots below within 2 % of it, the one whose eigenvector matches best).  It
+need not be the least damped root below (another, slowly varying mode may
+be): speed and frequency are the tracked root's, interpolated linearly to
+Re = 0, with its slope d(Re)/dV and its name by energy (bending/torsion,
+symmetric/antisymmetric and rigid shares, :mod:`.eigen`).
+
+Speed: trims are those of :mod:`.trim` (the same Newton iteration as
+everywhere) run on the numba-compiled twin of the physics
+(:func:`hale_sitl.model.dynamics.compiled`) with central-difference
+Jacobians; the eigen-analysis Jacobians are central differences on the
+compiled kernel, the velocity map is :func:`.lqr.velocity_map`; altitudes
+run in parallel processes.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import sys
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..environment.atmosphere import environment_vector
+from ..environment.atmosphere import air_data, environment_vector
 from ..model import dynamics
-from ..model.layout import AILERON, ELEVATOR, N_INPUTS, QR_THETA, QR_V, RUDDER, THRUST
 from ..model.model import FlexibleAircraft
+from . import eigen
 from . import trim as trim_mod
-from .linear import jacobian_central
+from .derivatives import jacobian_central
 
 
 class _Kernels:
-    """rhs functions, numba-compiled (no fallback: numba is a dependency); ``use_numba=False`` gives the
-    plain numpy kernel, the same code."""
+    """rhs functions, numba-compiled (numba is a dependency); ``use_numba=False`` gives the plain numpy
+    kernel, the same code.  ``ns`` is the namespace handed to the trim solvers of :mod:`.trim`."""
 
     def __init__(self, use_numba: bool = True):
         ns = dynamics.compiled() if use_numba else dynamics
+        self.ns = ns
         self.rhs = ns.rhs
-        self.rhs_qr = ns.rhs_quasi_rigid
         self.rhs_r = ns.rhs_restrained
-        self.mass_matrix = ns.mass_matrix
-
-
-def _inputs(T: float, de: float) -> np.ndarray:
-    u = np.zeros(N_INPUTS)
-    u[THRUST] = T
-    u[ELEVATOR] = de
-    u[AILERON] = u[RUDDER] = 0.0
-    return u
 
 
 @dataclass
@@ -82,9 +80,11 @@ class Eval:
     critical: complex = complex("nan")
     rigid_max_real: float = float("nan")
     warnings: tuple = ()
-    w: np.ndarray | None = None  # trim unknowns (for continuation)
+    trim: trim_mod.Trim | None = None  # the trim (warm start of the next one)
     reason: str = ""
     lam: np.ndarray | None = None  # the whole spectrum
+    vec: np.ndarray | None = None  # its eigenvectors (columns)
+    energy: list | None = None  # eigen.ModeEnergy of each root
 
 
 class FlutterProblem:
@@ -97,140 +97,79 @@ class FlutterProblem:
         self.fa, self.model = fa, model
         self.altitude_m = float(altitude_m)
         self.env = environment_vector(altitude_m)
+        self.air = air_data(altitude_m)
         self.omega_min, self.e_min = omega_min, elastic_energy_min
         self.k = kernels or _Kernels()
         self.mt = fa.tensors
         L = fa.layout
         self.L = L
-        self.weight = self.mt.mass_kg * self.env[2]
         md = np.diag(self.mt.M0)
         self.x_scale = np.concatenate([np.ones(6), 0.1 * np.ones(L.nb * 2), 0.01 * np.ones(L.nt * 2),
                                        md * np.concatenate([np.ones(3), 0.1 * np.ones(3), np.ones(L.n_elastic)])])
         self.z_scale = np.concatenate([0.1 * np.ones(2 * L.nb), 0.01 * np.ones(2 * L.nt),
                                        np.ones(2 * L.nb), 0.1 * np.ones(2 * L.nt)])
-        self._J = None  # chord Jacobian of the trim equations
 
     # ------------------------------------------------------------ trims
-    def _complete_state(self, V, w):
-        L = self.L
-        pos = np.zeros(L.n_velocity)
-        pos[L.theta] = [0.0, w[0], 0.0]
-        pos[L.V_elastic] = w[3:]
-        Vv = np.zeros(L.n_velocity)
-        Vv[L.V_v] = V * np.array([math.cos(w[0]), 0.0, math.sin(w[0])])
-        return np.concatenate([pos, self.k.mass_matrix(pos[L.q], self.mt) @ Vv])
-
-    def _complete_resid(self, V, w):
-        L = self.L
-        r = self.k.rhs(0.0, self._complete_state(V, w), _inputs(w[1], w[2]), self.env, self.mt)[L.momenta]
-        return np.concatenate([r[[0, 2, 4]], r[6:]])
-
-    def _qr_state(self, V, w):
-        y = np.zeros(12)
-        y[QR_THETA] = [0.0, w[0], 0.0]
-        y[QR_V] = V * np.array([math.cos(w[0]), 0.0, math.sin(w[0])])
-        return y
-
-    def _qr_resid(self, V, w):
-        yd = self.k.rhs_qr(0.0, self._qr_state(V, w), _inputs(w[1], w[2]), self.env, self.mt)
-        pd = self.mt.M_rigid @ yd[6:12]
-        return np.array([pd[0], pd[2], pd[4]])
-
-    def _newton(self, resid, w0, scale):
-        """Chord Newton; the Jacobian is refreshed when convergence stalls."""
-        w = np.array(w0, float)
-        r = resid(w)
-        for refresh in range(3):
-            if self._J is None or self._J.shape[0] != w.size or refresh > 0:
-                self._J = jacobian_central(resid, w, scale, rel=1e-6)
+    def trim(self, V, guess: trim_mod.Trim | None = None) -> trim_mod.Trim:
+        """Trim at speed V by :mod:`.trim` on the compiled kernel: complete, or quasi-rigid for the restrained
+        model (Sec. VII).  ``guess`` (the trim at the previous speed) starts the iteration; if that fails,
+        the solver starts afresh, and raises TrimError when no trim exists."""
+        solve = trim_mod.trim_complete if self.model == "complete" else trim_mod.trim_quasi_rigid
+        if guess is not None:
             try:
-                lu = np.linalg.inv(self._J)
-            except np.linalg.LinAlgError:
-                return None
-            prev = np.inf
-            for _ in range(12):
-                dw = -lu @ r
-                w = w + dw
-                r = resid(w)
-                nr = float(np.max(np.abs(r)))
-                if not np.isfinite(nr):
-                    return None
-                if nr < 1e-9 * self.weight:
-                    return w
-                if nr > 0.7 * prev:
-                    break
-                prev = nr
-        return None
-
-    def trim(self, V, w_guess=None):
-        """Trim unknowns at speed V (complete: [theta, T, de, q, xi]; restrained: quasi-rigid [theta, T, de])."""
-        L = self.L
-        if self.model == "complete":
-            resid = lambda w: self._complete_resid(V, w)  # noqa: E731
-            scale = np.concatenate([[0.01, 10.0, 0.01], 0.1 * np.ones(2 * L.nb), 0.01 * np.ones(2 * L.nt)])
-        else:
-            resid = lambda w: self._qr_resid(V, w)  # noqa: E731
-            scale = np.array([0.01, 10.0, 0.01])
-        w = None
-        if w_guess is not None:
-            w = self._newton(resid, w_guess, scale)
-        if w is None:  # the reference solver, which raises TrimError when no trim exists
-            if self.model == "complete":
-                t = trim_mod.trim_complete(self.fa, V, self.env)
-                w = np.concatenate([[t.pitch_rad, t.thrust_per_engine_N, t.elevator_hat], t.x0[L.V_elastic]])
-            else:
-                t = trim_mod.trim_quasi_rigid(self.fa, V, self.env)
-                w = np.array([t.pitch_rad, t.thrust_per_engine_N, t.elevator_hat])
-            self._J = None
-            w = self._newton(resid, w, scale) if w_guess is not None else w
-            if w is None:
-                raise trim_mod.TrimError(f"trim at {V} m/s did not refine")
-        return w
+                return solve(self.fa, V, self.env, guess, kernel=self.k.ns)
+            except trim_mod.TrimError:
+                pass
+        return solve(self.fa, V, self.env, kernel=self.k.ns)
 
     # ------------------------------------------------------------ eigen-analysis
-    def evaluate(self, V, w_guess=None) -> Eval:
-        if V >= self.mach_max * self.env[1]:
-            return Eval(V, False, reason=f"Mach {V / self.env[1]:.2f} >= {self.mach_max}")
+    def evaluate(self, V, guess: trim_mod.Trim | None = None) -> Eval:
+        if V >= self.mach_max * self.air.speed_of_sound_m_s:
+            return Eval(V, False, reason=f"Mach {V / self.air.speed_of_sound_m_s:.2f} >= {self.mach_max}")
         try:
-            w = self.trim(V, w_guess)
+            tr = self.trim(V, guess)
         except trim_mod.TrimError as e:
             return Eval(V, False, reason=f"no trim: {e}")
-        if abs(w[0]) > self.pitch_max:
-            return Eval(V, False, w=w if abs(w[0]) < 1.0 else None,
-                        reason=f"trim pitch {w[0]:.2f} rad beyond {self.pitch_max} rad "
+        if abs(tr.pitch_rad) > self.pitch_max:
+            return Eval(V, False, trim=tr if abs(tr.pitch_rad) < 1.0 else None,
+                        reason=f"trim pitch {tr.pitch_rad:.2f} rad beyond {self.pitch_max} rad "
                                "(no stall in the strip aerodynamics: not a usable level flight)")
-        u0 = _inputs(w[1], w[2])
-        warn = trim_mod.limit_warnings(self.fa, w[1], w[2])
+        u0 = tr.u0
+        warn = trim_mod.limit_warnings(self.fa, tr.thrust_per_engine_N, tr.elevator_hat)
         if self.model == "complete":
-            x0 = self._complete_state(V, w)
+            x0 = tr.x0
             A = jacobian_central(lambda x: self.k.rhs(0.0, x, u0, self.env, self.mt), x0, self.x_scale, rel=1e-6)
             lam, vec = np.linalg.eig(A)
-            # kinetic energy split of each mode: V1 = (dV/dx) x1
-            Tv = jacobian_central(lambda x: np.linalg.solve(self.k.mass_matrix(x[self.L.q], self.mt),
-                                                            x[self.L.momenta]), x0, self.x_scale, rel=1e-6)
-            M = self.k.mass_matrix(x0[self.L.q], self.mt)
-            Vm = Tv @ vec
-            e = self.L.V_elastic
-            ke_tot = np.real(np.einsum("ik,ij,jk->k", Vm.conj(), M, Vm))
-            ke_el = np.real(np.einsum("ik,ij,jk->k", Vm[e].conj(), M[e, e], Vm[e]))
-            frac = ke_el / np.maximum(ke_tot, 1e-300)
+            energy = eigen.complete_mode_energies(self.fa, x0, vec)
+            frac = np.array([en.elastic_fraction for en in energy])
             elastic = (np.abs(lam.imag) > self.omega_min) & (frac > self.e_min)
             zero = np.abs(lam) < 1e-6 * max(1.0, np.max(np.abs(lam)))
             rigid = ~elastic & ~zero & (frac <= self.e_min)
         else:
-            rigid_state = self._qr_state(V, w)
+            rigid_state = tr.rigid_state
             z0 = np.zeros(2 * self.L.n_elastic)
             A = jacobian_central(lambda z: self.k.rhs_r(0.0, z, rigid_state, u0, self.env, self.mt), z0,
                                  self.z_scale, rel=1e-6)
-            lam = np.linalg.eigvals(A)
+            lam, vec = np.linalg.eig(A)
+            energy = None  # named only for the crossing root (eigen.restrained_mode_energies)
             elastic = np.abs(lam.imag) > self.omega_min
             rigid = np.zeros(lam.size, bool)
         rmax = float(np.max(lam[rigid].real)) if np.any(rigid) else float("nan")
         if not np.any(elastic):
-            return Eval(V, True, -np.inf, complex("nan"), rmax, warn, w, lam=lam)
+            return Eval(V, True, -np.inf, complex("nan"), rmax, warn, tr, lam=lam, vec=vec, energy=energy)
         k = np.flatnonzero(elastic)[np.argmax(lam[elastic].real)]
         crit = complex(lam[k].real, abs(lam[k].imag))
-        return Eval(V, True, float(lam[k].real), crit, rmax, warn, w, lam=lam)
+        return Eval(V, True, float(lam[k].real), crit, rmax, warn, tr, lam=lam, vec=vec, energy=energy)
+
+    def energies(self, ev: Eval, k: int) -> "eigen.ModeEnergy":
+        """Energy partition of root ``k`` of an evaluation (:mod:`.eigen`)."""
+        if ev.energy is not None:
+            return ev.energy[k]
+        en = eigen.restrained_mode_energies(self.fa, ev.vec, ev.lam)[k]
+        if np.sum(np.abs(ev.lam - ev.lam[k]) <= 1e-6 * max(1.0, abs(ev.lam[k]))) == 2:
+            # the restrained half-wings are uncoupled: the root is double, symmetric and antisymmetric alike
+            return eigen.ModeEnergy(en.rigid, en.torsion, float("nan"), en.dominant, en.elastic_fraction)
+        return en
 
     mach_max = 0.9
     """Speeds at or above this Mach number are not searched (the Prandtl-Glauert factor diverges)."""
@@ -240,14 +179,37 @@ class FlutterProblem:
 
 @dataclass
 class FlutterResult:
+    """The crossing found by :func:`find_flutter`.
+
+    The crossing root is tracked by continuity between the bracket ends
+    (:func:`track_root`): the root above (the elastic one with the largest
+    real part, Re > 0) and its continuation below (Re <= 0), which need not
+    be the most critical root below.  Speed and frequency are interpolated
+    linearly between them to Re = 0.
+    """
+
     speed_m_s: float
+    """Where the tracked root's real part interpolates to zero (inside the bracket)."""
     frequency_rad_s: float
+    """|Im| of the crossing root at ``speed_m_s`` (interpolated between the bracket ends)."""
     bracket_m_s: tuple
-    eigenvalue_below: tuple  # (re, im) at the stable end of the bracket
-    eigenvalue_above: tuple  # (re, im) at the unstable end
+    eigenvalue_below: tuple  # (re, im) of the crossing root at the stable end of the bracket
+    eigenvalue_above: tuple  # (re, im) of the crossing root at the unstable end
     rigid_body_max_real: float
     rigid_body_unstable: bool
     trim_warnings: tuple = ()
+    crossing_slope_per_m: float = float("nan")
+    """d Re(lambda) / dV of the crossing root across the bracket [1/s per m/s = 1/m]."""
+    mode: str = ""
+    """The crossing root's name by its energy at the unstable end (:class:`~.eigen.ModeEnergy`)."""
+    torsion_share: float = float("nan")
+    symmetric_share: float = float("nan")
+    rigid_share: float = float("nan")
+    mac: float = float("nan")
+    """Modal assurance criterion |v_lo^H v_hi|^2 / (|v_lo|^2 |v_hi|^2) of the tracked root's eigenvectors."""
+    critical_below: tuple = (float("nan"), float("nan"))
+    """(re, im) of the most critical elastic root at the stable end (another mode when the crossing one
+    was not the least damped there)."""
 
 
 @dataclass
@@ -262,27 +224,32 @@ class ModelSearch:
     """Upper ends of brackets where g jumped without a continuous crossing (trim branch or mode switch)."""
 
 
+MIN_BRACKET_M_S = 0.01
+"""A bracket whose ends show no continuous crossing is narrowed down to this before it is rejected."""
+
+
 def find_flutter(problem: FlutterProblem, v_start: float = 10.0, coarse_step: float = 5.0, tol: float = 0.1,
                  v_max: float | None = None) -> ModelSearch:
-    """Coarse scan then bisection of the first stable-to-unstable bracket of g(V)."""
-    a = problem.env[1]
+    """Coarse scan then bisection of the first stable-to-unstable bracket of g(V); the crossing root is
+    then tracked by continuity across the bracket (:func:`track_root`)."""
+    a = problem.air.speed_of_sound_m_s
     v_max = problem.mach_max * a if v_max is None else min(v_max, problem.mach_max * a)
     n_eval = 0
     prev: Eval | None = None
-    w_prev = None
+    t_prev = None
     rejected = []
     first_rigid = None
     V = v_start
     stopped = f"reached {v_max:.1f} m/s (Mach {v_max / a:.2f})"
     last_ok = None
     while V <= v_max + 1e-9:
-        ev = problem.evaluate(V, w_prev)
+        ev = problem.evaluate(V, t_prev)
         n_eval += 1
         if not ev.ok:
             if last_ok is not None:  # trims ran out: stop, never extrapolate
                 stopped = f"{ev.reason} at {V:.1f} m/s"
                 break
-            w_prev = ev.w if ev.w is not None else w_prev
+            t_prev = ev.trim if ev.trim is not None else t_prev
             V += coarse_step
             continue
         if first_rigid is None and np.isfinite(ev.rigid_max_real) and ev.rigid_max_real > 0:
@@ -294,7 +261,7 @@ def find_flutter(problem: FlutterProblem, v_start: float = 10.0, coarse_step: fl
             lo, hi = prev, ev
             while hi.speed_m_s - lo.speed_m_s > tol:
                 mid = 0.5 * (lo.speed_m_s + hi.speed_m_s)
-                em = problem.evaluate(mid, lo.w)
+                em = problem.evaluate(mid, lo.trim)
                 n_eval += 1
                 if not em.ok:
                     break
@@ -302,17 +269,26 @@ def find_flutter(problem: FlutterProblem, v_start: float = 10.0, coarse_step: fl
                     hi = em
                 else:
                     lo = em
-            if not _continuous(lo, hi):
+            res = _crossing(problem, lo, hi)
+            while res is None and hi.speed_m_s - lo.speed_m_s > MIN_BRACKET_M_S:
+                # no continuation found across a wide bracket (tol above the step the roots allow): narrow it
+                mid = 0.5 * (lo.speed_m_s + hi.speed_m_s)
+                em = problem.evaluate(mid, lo.trim)
+                n_eval += 1
+                if not em.ok:
+                    break
+                if em.g > 0.0:
+                    hi = em
+                else:
+                    lo = em
+                res = _crossing(problem, lo, hi)
+            if res is None:
                 rejected.append(hi.speed_m_s)
-                prev, w_prev, last_ok = ev, ev.w, ev
+                prev, t_prev, last_ok = ev, ev.trim, ev
                 V += coarse_step
                 continue
-            res = FlutterResult(0.5 * (lo.speed_m_s + hi.speed_m_s), 0.5 * (lo.critical.imag + hi.critical.imag),
-                                (lo.speed_m_s, hi.speed_m_s), (lo.critical.real, lo.critical.imag),
-                                (hi.critical.real, hi.critical.imag), hi.rigid_max_real,
-                                bool(np.isfinite(hi.rigid_max_real) and hi.rigid_max_real > 1e-9), hi.warnings)
             return ModelSearch(res, v_start, hi.speed_m_s, "flutter", n_eval, first_rigid, rejected)
-        prev, w_prev, last_ok = ev, ev.w, ev
+        prev, t_prev, last_ok = ev, ev.trim, ev
         V += coarse_step
     if last_ok is None:
         stopped = f"no usable trim between {v_start:.1f} and {v_max:.1f} m/s"
@@ -320,17 +296,48 @@ def find_flutter(problem: FlutterProblem, v_start: float = 10.0, coarse_step: fl
                        rejected)
 
 
-def _continuous(lo: Eval, hi: Eval) -> bool:
-    """A genuine crossing: the critical eigenvalue above continues one of the spectrum below that was stable.
+def _mac(a: np.ndarray, b: np.ndarray) -> float:
+    return float(abs(np.vdot(a, b)) ** 2 / (np.vdot(a, a).real * np.vdot(b, b).real))
 
-    Rejects jumps of the trim to another branch and a mode re-classified from
-    rigid to elastic while already unstable.
+
+def track_root(lo: Eval, hi: Eval) -> tuple[int, int, float] | None:
+    """The crossing root: (index above, index below, MAC) or None when it has no stable continuation below.
+
+    Above: the critical root (Im > 0 taken).  Below: among the roots of the
+    same half-plane within 2 % (+ 0.05 rad/s) of it, the one whose
+    eigenvector matches best (MAC); it must be stable (Re <= 0), else the
+    jump was a trim branch or a root re-classified while already unstable.
     """
-    z = hi.critical
+    k_hi = int(np.flatnonzero(np.isclose(hi.lam, hi.critical) | np.isclose(hi.lam, hi.critical.conjugate()))[0])
+    if hi.lam[k_hi].imag < 0:
+        k_hi = int(np.argmin(np.abs(hi.lam - hi.critical)))
+    z = hi.lam[k_hi]
     d = np.abs(lo.lam - z)
-    d = np.minimum(d, np.abs(lo.lam - z.conjugate()))
-    k = int(np.argmin(d))
-    return bool(d[k] < 0.02 * abs(z) + 0.05 and lo.lam[k].real <= 1e-9)
+    near = np.flatnonzero((d < 0.02 * abs(z) + 0.05) & (lo.lam.imag * z.imag >= 0))
+    if near.size == 0:
+        return None
+    macs = np.array([_mac(lo.vec[:, j], hi.vec[:, k_hi]) for j in near])
+    j = int(near[np.argmax(macs)])
+    if lo.lam[j].real > 1e-9:
+        return None
+    return k_hi, j, float(np.max(macs))
+
+
+def _crossing(problem: FlutterProblem, lo: Eval, hi: Eval) -> FlutterResult | None:
+    tr = track_root(lo, hi)
+    if tr is None:
+        return None
+    k_hi, k_lo, mac = tr
+    z_lo, z_hi = lo.lam[k_lo], hi.lam[k_hi]
+    dv = hi.speed_m_s - lo.speed_m_s
+    slope = (z_hi.real - z_lo.real) / dv
+    f = -z_lo.real / (z_hi.real - z_lo.real)  # in [0, 1): Re <= 0 below, > 0 above
+    en = problem.energies(hi, k_hi)
+    return FlutterResult(
+        lo.speed_m_s + f * dv, abs(z_lo.imag) + f * (abs(z_hi.imag) - abs(z_lo.imag)),
+        (lo.speed_m_s, hi.speed_m_s), (z_lo.real, abs(z_lo.imag)), (z_hi.real, abs(z_hi.imag)),
+        hi.rigid_max_real, bool(np.isfinite(hi.rigid_max_real) and hi.rigid_max_real > 1e-9), hi.warnings,
+        float(slope), en.name, en.torsion, en.symmetric, en.rigid, mac, (lo.critical.real, lo.critical.imag))
 
 
 @dataclass
@@ -342,6 +349,10 @@ class FlutterPoint:
 
 
 _WORKER = {}
+"""The aircraft and compiled kernels of a flutter_vs_altitude call, for its forked workers.  Set in
+the parent before the pool forks (fork copies it; nothing is pickled), read only by the workers:
+process-local, one call at a time, so the module global is safe; it is what lets a worker skip
+re-compiling the kernels and re-building the aircraft."""
 
 
 def _one_altitude(alt, models, opts):
@@ -357,8 +368,11 @@ def _one_altitude(alt, models, opts):
 
 def flutter_vs_altitude(fa: FlexibleAircraft, altitudes_m, models=("complete", "restrained"), *, v_start=10.0,
                         coarse_step=5.0, tol=0.1, omega_min=1.0, workers: int | None = None,
-                        progress=sys.stderr) -> list[FlutterPoint]:
-    """Flutter search at each altitude; altitudes run in ``workers`` processes (default: CPU count)."""
+                        progress=None) -> list[FlutterPoint]:
+    """Flutter search at each altitude; altitudes run in ``workers`` processes (default: CPU count).
+
+    ``progress``: called as ``progress(point, done, total)`` as each altitude finishes (in the order
+    they finish); the numerics print nothing (the CLI passes :func:`progress_line` to stderr)."""
     import multiprocessing as mp
 
     opts = dict(v_start=v_start, coarse_step=coarse_step, tol=tol, omega_min=omega_min)
@@ -371,14 +385,7 @@ def flutter_vs_altitude(fa: FlexibleAircraft, altitudes_m, models=("complete", "
     def report(p: FlutterPoint):
         results[p.altitude_m] = p
         if progress is not None:
-            def s(ms):
-                if ms is None:
-                    return "-"
-                return (f"{ms.result.speed_m_s:6.1f} m/s @ {ms.result.frequency_rad_s:6.2f} rad/s"
-                        if ms.result else f"none <= {ms.searched_to_m_s:.0f} m/s")
-            print(f"[{len(results):2d}/{len(altitudes_m)}] h = {p.altitude_m / 1000:5.1f} km  complete: "
-                  f"{s(p.complete):28s} restrained: {s(p.restrained):28s} ({p.seconds:.2f} s)",
-                  file=progress, flush=True)
+            progress(p, len(results), len(altitudes_m))
 
     if workers > 1 and "fork" in mp.get_all_start_methods():
         with mp.get_context("fork").Pool(workers) as pool:
@@ -388,6 +395,17 @@ def flutter_vs_altitude(fa: FlexibleAircraft, altitudes_m, models=("complete", "
         for a in altitudes_m:
             report(_one_altitude(a, models, opts))
     return [results[a] for a in altitudes_m]
+
+
+def progress_line(p: FlutterPoint, done: int, total: int) -> str:
+    """One line of progress for an altitude's result (what ``hale-sitl flutter`` prints on stderr)."""
+    def s(ms):
+        if ms is None:
+            return "-"
+        return (f"{ms.result.speed_m_s:6.1f} m/s @ {ms.result.frequency_rad_s:6.2f} rad/s "
+                f"({ms.result.mode})" if ms.result else f"none <= {ms.searched_to_m_s:.0f} m/s")
+    return (f"[{done:2d}/{total}] h = {p.altitude_m / 1000:5.1f} km  complete: "
+            f"{s(p.complete):28s} restrained: {s(p.restrained):28s} ({p.seconds:.2f} s)")
 
 
 def _call(args):
@@ -421,7 +439,9 @@ def points_to_json(points: list[FlutterPoint]) -> dict:
                         "bracket_m_s": list(r.bracket_m_s), "eigenvalue_below": list(r.eigenvalue_below),
                         "eigenvalue_above": list(r.eigenvalue_above),
                         "rigid_body_max_real": r.rigid_body_max_real, "rigid_body_unstable": r.rigid_body_unstable,
-                        "trim_warnings": list(r.trim_warnings)}
+                        "trim_warnings": list(r.trim_warnings), "crossing_slope_per_m": r.crossing_slope_per_m,
+                        "mode": r.mode, "torsion_share": r.torsion_share, "symmetric_share": r.symmetric_share,
+                        "rigid_share": r.rigid_share, "mac": r.mac, "critical_below": list(r.critical_below)}
             if ms is not None:
                 e[m + "_search"] = {"searched_m_s": [ms.searched_from_m_s, ms.searched_to_m_s],
                                     "stopped_by": ms.stopped_by, "evaluations": ms.evaluations,
@@ -430,7 +450,9 @@ def points_to_json(points: list[FlutterPoint]) -> dict:
         out.append(e)
     return _clean({"points": out,
                    "criterion": "lowest speed at which an elastic oscillatory pair (|Im| > omega_min, elastic "
-                                "kinetic-energy fraction > 0.5 for the complete model) crosses into the RHP"})
+                                "kinetic-energy fraction > 0.5 for the complete model) crosses into the RHP; speed, "
+                                "frequency, slope and mode are those of the crossing root, tracked across the "
+                                "bracket by continuity"})
 
 
 def parse_altitudes(spec: str) -> list[float]:
@@ -442,37 +464,5 @@ def parse_altitudes(spec: str) -> list[float]:
     return [float(v) for v in spec.split(",") if v.strip()]
 
 
-def plot_flutter(points: list[FlutterPoint], path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 4.5))
-    for m, mk in (("complete", "o-"), ("restrained", "s--")):
-        h = [p.altitude_m / 1000 for p in points if getattr(p, m) and getattr(p, m).result]
-        v = [getattr(p, m).result.speed_m_s for p in points if getattr(p, m) and getattr(p, m).result]
-        w = [getattr(p, m).result.frequency_rad_s for p in points if getattr(p, m) and getattr(p, m).result]
-        ax.plot(v, h, mk, label=f"{m} model")
-        ax2.plot(w, h, mk, label=f"{m} model")
-        hn = [p.altitude_m / 1000 for p in points if getattr(p, m) and getattr(p, m).result is None]
-        vn = [getattr(p, m).searched_to_m_s for p in points if getattr(p, m) and getattr(p, m).result is None]
-        if hn:
-            ax.plot(vn, hn, "x" if m == "complete" else "+", label=f"{m}: no flutter up to (trim/Mach limit)")
-    ax.set_xlabel("flutter speed V_X [m/s]")
-    ax.set_ylabel("altitude [km]")
-    ax.set_title("Flutter speed (cf. Fig. 7)")
-    ax2.set_xlabel("flutter frequency [rad/s]")
-    ax2.set_ylabel("altitude [km]")
-    ax2.set_title("Flutter frequency")
-    for a_ in (ax, ax2):
-        a_.grid(True, alpha=0.3)
-        a_.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
 __all__ = ["FlutterProblem", "FlutterResult", "FlutterPoint", "ModelSearch", "find_flutter", "flutter_vs_altitude",
-           "points_to_json", "parse_altitudes", "plot_flutter"]
+           "points_to_json", "parse_altitudes", "progress_line", "track_root"]

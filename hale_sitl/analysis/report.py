@@ -8,7 +8,7 @@ import numpy as np
 
 from ..environment.atmosphere import environment_vector
 from ..model.model import FlexibleAircraft
-from .eigen import Mode, eigen_table, label_quasi_rigid
+from .eigen import Mode, label_complete, label_quasi_rigid, label_restrained
 from .linear import LinearModel, linearize_complete, linearize_quasi_rigid, linearize_restrained
 from .trim import Trim, trim_complete, trim_quasi_rigid
 
@@ -33,7 +33,8 @@ def analyze(fa: FlexibleAircraft, speed_m_s: float, altitude_m: float) -> Analys
     lc = linearize_complete(fa, tc)
     lq = linearize_quasi_rigid(fa, tq)
     lr = linearize_restrained(fa, tq)  # the paper trims the restrained model as quasi-rigid (Sec. VII)
-    modes = {"complete": eigen_table(lc.A), "quasi_rigid": label_quasi_rigid(lq.A), "restrained": eigen_table(lr.A)}
+    modes = {"complete": label_complete(fa, lc.A, tc.x0), "quasi_rigid": label_quasi_rigid(lq.A),
+             "restrained": label_restrained(fa, lr.A)}  # named by energy (eigen.py), rigid roots as quasi-rigid
     return Analysis(fa.aircraft.name, speed_m_s, altitude_m, tc, tq, lc, lq, lr, modes)
 
 

@@ -128,39 +128,3 @@ FIGURES = (
     ("fig6_controls", "Aileron and rudder",
      [("dhat_a", "aileron dhat_a [-]"), ("dhat_r", "rudder dhat_r [-]")]),
 )
-
-
-def plot_responses(lin: Response, nonlin: Response | None, out_dir, title_suffix: str = "") -> list:
-    """Write Figs. 2-6 as PNGs in ``out_dir``; returns the paths."""
-    from pathlib import Path
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for stem, title, panels in FIGURES:
-        n = len(panels)
-        ncol = 2 if n > 1 else 1
-        nrow = (n + ncol - 1) // ncol
-        fig, axes = plt.subplots(nrow, ncol, figsize=(5.5 * ncol, 2.6 * nrow), squeeze=False)
-        for ax, (key, label) in zip(axes.ravel(), panels):
-            ax.plot(lin.t, lin.series[key], label="linear (Eq. 41)", lw=1.6)
-            if nonlin is not None:
-                ax.plot(nonlin.t, nonlin.series[key], "--", label="nonlinear (Eq. 2)", lw=1.2)
-            ax.set_xlabel("t [s]")
-            ax.set_ylabel(label)
-            ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=7)
-        for ax in axes.ravel()[n:]:
-            ax.set_visible(False)
-        fig.suptitle(title + title_suffix)
-        fig.tight_layout()
-        p = out_dir / f"{stem}.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
-    return paths

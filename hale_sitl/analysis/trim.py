@@ -14,11 +14,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from .derivatives import jacobian_complex_step
 
 from ..model import dynamics
 from ..model.layout import AILERON, ELEVATOR, N_INPUTS, QR_THETA, QR_V, RUDDER, THRUST
 from ..model.model import FlexibleAircraft
+from .derivatives import jacobian_central, jacobian_complex_step
 
 
 class TrimError(RuntimeError):
@@ -81,13 +81,20 @@ def _force_scale(mt, speed_m_s, env) -> float:
     return mt.mass_kg * env[2] + 0.5 * env[0] * speed_m_s**2 * area
 
 
-def _newton(resid, w, what: str, max_iter: int = 50) -> np.ndarray:
-    """Newton's method with exact (complex-step) Jacobians and a backtracking line search."""
+def _jacobian(kernel, scale):
+    """Complex step on the numpy kernel (exact); central differences on a real-only (compiled) one."""
+    if kernel is dynamics:
+        return jacobian_complex_step
+    return lambda f, w: jacobian_central(f, w, scale, rel=1e-6)
+
+
+def _newton(resid, w, what: str, max_iter: int = 50, jacobian=jacobian_complex_step) -> np.ndarray:
+    """Newton's method (complex-step Jacobians by default) with a backtracking line search."""
     r = resid(w)
     for _ in range(max_iter):
         if np.max(np.abs(r)) < 1e-12:
             break
-        J = jacobian_complex_step(resid, w)
+        J = jacobian(resid, w)
         try:
             dw = np.linalg.solve(J, -r)
         except np.linalg.LinAlgError as exc:
@@ -106,8 +113,18 @@ def _newton(resid, w, what: str, max_iter: int = 50) -> np.ndarray:
     return w
 
 
-def trim_quasi_rigid(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray) -> Trim:
-    """Trim of the quasi-rigid aircraft (Table 2)."""
+def trim_quasi_rigid(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray, guess: Trim | None = None, *,
+                     kernel=None) -> Trim:
+    """Trim of the quasi-rigid aircraft (Table 2).
+
+    ``guess``: a trim at a nearby condition that starts the iteration (warm
+    start).  ``kernel``: the namespace of the dynamics functions, by default
+    the numpy module (complex-step Jacobians); ``dynamics.compiled()`` runs
+    the same equations compiled, with central-difference Jacobians (the
+    compiled kernel is real only).  Both converge to the same trim within the
+    residual tolerance.
+    """
+    k = dynamics if kernel is None else kernel
     mt = fa.tensors
     weight = _force_scale(mt, speed_m_s, env)
 
@@ -119,15 +136,18 @@ def trim_quasi_rigid(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray) ->
         return y
 
     def resid(w):
-        yd = dynamics.rhs_quasi_rigid(0.0, state(w), _inputs(w[1], w[2]), env, mt)
+        yd = k.rhs_quasi_rigid(0.0, state(w), _inputs(w[1], w[2]), env, mt)
         pd = mt.M_rigid @ yd[6:12]  # momentum rates, [N, N m]
         return np.array([pd[0], pd[2], pd[4]]) / weight
 
-    w = _newton(resid, np.array([0.0, 0.01 * weight / 8.0, -0.2]), f"quasi-rigid trim at {speed_m_s} m/s")
+    w0 = (np.array([0.0, 0.01 * weight / 8.0, -0.2]) if guess is None
+          else np.array([guess.pitch_rad, guess.thrust_per_engine_N, guess.elevator_hat]))
+    w = _newton(resid, w0, f"quasi-rigid trim at {speed_m_s} m/s",
+                jacobian=_jacobian(k, np.array([0.01, 10.0, 0.01])))
     th, T, de = w
     y0 = state(w)
     u0 = _inputs(T, de)
-    yd = dynamics.rhs_quasi_rigid(0.0, y0, u0, env, mt)
+    yd = k.rhs_quasi_rigid(0.0, y0, u0, env, mt)
     res = float(np.max(np.abs(mt.M_rigid @ yd[6:12])))
     if res > 1e-6 * weight:
         raise TrimError(f"no quasi-rigid trim at {speed_m_s} m/s (residual {res:.3g})")
@@ -136,12 +156,19 @@ def trim_quasi_rigid(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray) ->
 
 
 def trim_complete(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray,
-                  guess: Trim | None = None) -> Trim:
-    """Trim of the complete (flexible) aircraft (Table 1)."""
+                  guess: Trim | None = None, *, kernel=None) -> Trim:
+    """Trim of the complete (flexible) aircraft (Table 1).
+
+    ``guess``: a quasi-rigid trim (the elastic deflection then starts from
+    the static solution under its loads) or a complete trim at a nearby
+    speed (warm start: its deflection is the starting point).  ``kernel`` as
+    in :func:`trim_quasi_rigid`.
+    """
+    k = dynamics if kernel is None else kernel
     L, mt = fa.layout, fa.tensors
     ne = L.n_elastic
     weight = _force_scale(mt, speed_m_s, env)
-    guess = trim_quasi_rigid(fa, speed_m_s, env) if guess is None else guess
+    guess = trim_quasi_rigid(fa, speed_m_s, env, kernel=kernel) if guess is None else guess
     kdiag = np.concatenate([np.diag(mt.K_b), np.diag(mt.K_t)])
 
     def state(w):
@@ -152,10 +179,10 @@ def trim_complete(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray,
         pos[L.V_elastic] = w[3:]
         V = np.zeros(L.n_velocity, dtype=dt)
         V[L.V_v] = speed_m_s * np.array([np.cos(th), 0.0, np.sin(th)])
-        return np.concatenate([pos, dynamics.momenta(pos, V, mt)])
+        return np.concatenate([pos, k.mass_matrix(pos[L.q], mt) @ V])  # p = M(q) V, Eq. (10)
 
     def rates(w):
-        return dynamics.rhs(0.0, state(w), _inputs(w[1], w[2]), env, mt)[L.momenta]
+        return k.rhs(0.0, state(w), _inputs(w[1], w[2]), env, mt)[L.momenta]
 
     rows = np.r_[0, 2, 4, 6:L.n_velocity]  # x-force, z-force, pitch moment, all elastic equations
     rscale = np.concatenate([[weight, weight, weight], kdiag * 0.01])
@@ -164,9 +191,13 @@ def trim_complete(fa: FlexibleAircraft, speed_m_s: float, env: np.ndarray,
         return rates(w)[rows] / rscale
 
     w = np.concatenate([[guess.pitch_rad, guess.thrust_per_engine_N, guess.elevator_hat], np.zeros(ne)])
-    Ke = np.block([[mt.K_b, np.zeros((mt.nb2, mt.nt2))], [np.zeros((mt.nt2, mt.nb2)), mt.K_t]])
-    w[3:] = np.linalg.solve(Ke, rates(w)[6:])  # static deflection under the rigid trim loads
-    w = _newton(resid, w, f"complete trim at {speed_m_s} m/s")
+    if guess.model == "complete":
+        w[3:] = guess.x0[L.V_elastic]  # warm start from the deflection at the nearby speed
+    else:
+        Ke = np.block([[mt.K_b, np.zeros((mt.nb2, mt.nt2))], [np.zeros((mt.nt2, mt.nb2)), mt.K_t]])
+        w[3:] = np.linalg.solve(Ke, rates(w)[6:])  # static deflection under the rigid trim loads
+    wscale = np.concatenate([[0.01, 10.0, 0.01], 0.1 * np.ones(2 * L.nb), 0.01 * np.ones(2 * L.nt)])
+    w = _newton(resid, w, f"complete trim at {speed_m_s} m/s", jacobian=_jacobian(k, wscale))
     x0 = state(w)
     u0 = _inputs(w[1], w[2])
     res = float(np.max(np.abs(rates(w))))

@@ -30,7 +30,16 @@ def air_data(altitude_m: float) -> AirData:
 
 
 def environment_vector(altitude_m: float, wind_ned_m_s=(0.0, 0.0, 0.0), g_m_s2: float = STANDARD_GRAVITY,
-                       air: AirData | None = None) -> np.ndarray:
-    """The ``env`` array of the equations of motion: [rho, a, g, wind N, E, D]."""
+                       air: AirData | None = None, point_wind_ned_m_s=None) -> np.ndarray:
+    """The ``env`` array of the equations of motion: [rho, a, g, wind N, E, D]
+    (uniform wind), or with ``point_wind_ned_m_s`` (n_strips, 3) [m/s, NED]
+    the wind at every aerodynamic point appended (``wind_ned_m_s`` is then the
+    wind at the body origin; see :mod:`hale_sitl.model.dynamics`)."""
     air = air_data(altitude_m) if air is None else air
-    return np.array([air.density_kg_m3, air.speed_of_sound_m_s, g_m_s2, *wind_ned_m_s], dtype=float)
+    head = np.array([air.density_kg_m3, air.speed_of_sound_m_s, g_m_s2, *wind_ned_m_s], dtype=float)
+    if point_wind_ned_m_s is None:
+        return head
+    w = np.asarray(point_wind_ned_m_s, dtype=float)
+    if w.ndim != 2 or w.shape[1] != 3:
+        raise ValueError(f"point_wind_ned_m_s must have shape (n_strips, 3), got {w.shape}")
+    return np.concatenate((head, w.ravel()))

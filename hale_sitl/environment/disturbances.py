@@ -7,8 +7,8 @@ Every model is a pure, immutable object with one method,
 the velocity of the air [m/s, NED] at each of ``N`` points ``points_ned_m``
 [m, NED, the plant's flat-Earth frame whose origin is at ``origin_altitude_m``
 MSL] at simulation time ``t_s`` [s] (a scalar, or one time per point, shape
-``(N,)``).  A future kernel can take one wind vector per aerodynamic point (the
-quarter chord of each strip, the tail); the present kernel takes one uniform
+``(N,)``).  The kernel takes one wind vector per aerodynamic point (the quarter
+chord of each strip, the tail; ``Plant.set_disturbance``), or one uniform
 wind in ``env[3:6]``: :func:`uniform_wind_ned` evaluates a field at one point.
 
 Continuous turbulence (Dryden) is in :mod:`hale_sitl.environment.dryden` and
@@ -74,7 +74,7 @@ def point_altitude_m(points_ned_m: np.ndarray, origin_altitude_m: float) -> np.n
 
 
 def uniform_wind_ned(wind_field: WindField, t_s: float, position_ned_m) -> np.ndarray:
-    """The wind [m/s, NED], shape (3,), of ``wind_field`` at one point: ``env[3:6]`` of today's kernel."""
+    """The wind [m/s, NED], shape (3,), of ``wind_field`` at one point: ``env[3:6]``, the uniform case."""
     return np.asarray(wind_field.wind_at(float(t_s), as_points_ned(position_ned_m)))[0].copy()
 
 

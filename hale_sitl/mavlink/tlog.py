@@ -4,11 +4,25 @@ big-endian timestamp [us] followed by the raw packet bytes.
 Readable by ``mavlogdump.py`` and ``mavutil.mavlink_connection(path)``.  The
 timestamp is simulation time plus an optional epoch offset, so a
 deterministic run writes a deterministic log.
+
+Floods are counted, not stored: at most :data:`MAX_RECEIVED_PER_S` received
+packets per second of simulation time are recorded (:meth:`TlogWriter.write_received`);
+the rest only count in ``TlogWriter.dropped``.  What a link refuses (bad
+CRC, garbage, refused by signing) never reaches the tlog; what we send is
+always recorded (its rate is ours).
 """
 
 from __future__ import annotations
 
+import math
 import struct
+
+MAX_RECEIVED_PER_S = 2500
+"""Received packets recorded per second of simulation time: 2.5 times the
+busiest legitimate link (the autopilot's HIL link at --state-rate 250:
+HIL_SENSOR, HIL_STATE_QUATERNION, ELASTIC and WINGSENS at 250 Hz, HIL_GPS,
+HEARTBEAT: about 1,010; the plant's HIL link about 260; a ground station a
+few dozen)."""
 
 
 class TlogWriter:
@@ -26,10 +40,28 @@ class TlogWriter:
         SYSTEM_TIME.
     """
 
-    def __init__(self, path, epoch_s: float = 0.0) -> None:
+    def __init__(self, path, epoch_s: float = 0.0, max_received_per_s: int = MAX_RECEIVED_PER_S) -> None:
         self._file = open(path, "wb")
         self.epoch_s = float(epoch_s)
         self.packets = 0
+        self.max_received_per_s = int(max_received_per_s)
+        self.dropped = 0
+        """Received packets not recorded (over the budget of their second)."""
+        self._second: int | None = None
+        self._in_second = 0
+
+    def write_received(self, time_s: float, packet: bytes) -> bool:
+        """Record a received packet unless this simulated second already has
+        ``max_received_per_s`` of them; True if recorded."""
+        second = math.floor(time_s) if math.isfinite(time_s) else 0
+        if second != self._second:
+            self._second, self._in_second = second, 0
+        if self._in_second >= self.max_received_per_s:
+            self.dropped += 1
+            return False
+        self._in_second += 1
+        self.write(time_s, packet)
+        return True
 
     def write(self, time_s: float, packet: bytes) -> None:
         """Record one raw packet stamped at simulation time ``time_s`` [s]."""

@@ -16,6 +16,11 @@ dropped and counted in :class:`LinkCounters`.  Socket waits are bounded by
 ``timeout_s`` (wall clock, the only use of it: message content and tlog
 stamps come from the simulation time given by the caller).
 
+Signing.  ``open_link(url, signing_key=KEY)`` (or
+:meth:`Transport.set_signing_key`) signs every frame we send and refuses
+received frames that need a signature and lack a good one (see
+:mod:`.signing`); refused frames are neither returned nor logged.
+
 Peers.  :meth:`Transport.recv_from` returns ``(message, peer)`` pairs (and
 :meth:`Transport.recv` marks each message, see :func:`peer_of`);
 ``send(msg, time_s, peer=peer)`` sends to that peer only, ``peer=None`` to
@@ -35,6 +40,7 @@ from collections import OrderedDict
 from pymavlink.dialects.v20 import common as mavlink
 
 from .framing import FrameParser, LinkCounters
+from .signing import LinkSigning
 from .tlog import TlogWriter
 
 DEFAULT_URL = "udpin:127.0.0.1:4560"
@@ -99,7 +105,9 @@ class Transport:
     system_id, component_id : int
         Our MAVLink identity in outgoing packets.
     tlog : TlogWriter, optional
-        Records every valid received packet and every sent packet.
+        Records every sent packet and the valid received ones (those signing
+        refuses are not; a flood beyond the tlog's budget is only counted,
+        see :mod:`.tlog`).
     """
 
     def __init__(self, system_id: int = 1, component_id: int = 1, tlog: TlogWriter | None = None) -> None:
@@ -111,6 +119,31 @@ class Transport:
         self._packers: dict = {}  # peer -> MAVLink packer (own sequence number)
         self._recorded = False  # this send() call's packet already counted / logged
         self._coalesce: dict | None = None  # peer -> frames waiting for the end of a coalesced() block
+        self.signing: LinkSigning | None = None
+        """MAVLink 2 signing of this link (None: unsigned, see :meth:`set_signing_key`)."""
+        self._signing_tick = 0.0
+
+    def set_signing_key(self, key: bytes | None, initial_timestamp: int | None = None,
+                        unsigned_allowed: frozenset | None = None) -> None:
+        """Sign what we send and check what we receive with ``key`` (32 bytes,
+        :func:`~hale_sitl.mavlink.signing.passphrase_to_key`); None or all
+        zeros: signing off.  See :mod:`.signing` for what is refused
+        (``unsigned_allowed``: message ids taken unsigned, default
+        :data:`~hale_sitl.mavlink.signing.UNSIGNED_ALLOWED`)."""
+        if key is None or not any(key):
+            self.signing = None
+            for mav in (self._mav, *self._packers.values()):
+                mav.signing = mavlink.MAVLinkSigning()
+            return
+        if self.signing is None:
+            self.signing = LinkSigning(key, initial_timestamp) if unsigned_allowed is None else \
+                LinkSigning(key, initial_timestamp, unsigned_allowed)
+        else:
+            self.signing.set_key(key, initial_timestamp)
+            if unsigned_allowed is not None:
+                self.signing.unsigned_allowed = frozenset(unsigned_allowed)
+        for mav in (self._mav, *self._packers.values()):
+            self.signing.attach(mav)
 
     @property
     def system_id(self) -> int:
@@ -145,6 +178,8 @@ class Transport:
         mav = self._packers.get(peer)
         if mav is None:
             mav = mavlink.MAVLink(_PeerSink(self, peer), srcSystem=self.system_id, srcComponent=self.component_id)
+            if self.signing is not None:
+                self.signing.attach(mav)
             self._packers[peer] = mav
         return mav
 
@@ -217,6 +252,10 @@ class Transport:
         """
         if time_s is not None:
             self.time_s = time_s
+        signing = self.signing
+        if signing is not None and time.monotonic() - self._signing_tick > 1.0:
+            self._signing_tick = time.monotonic()
+            signing.tick()
         out: list = []
         deadline = time.monotonic() + max(timeout_s, 0.0)
         chunks_read = 0
@@ -233,8 +272,14 @@ class Transport:
             chunks_read += len(chunks)
             for parser, data, stream, peer in chunks:
                 for msg, frame in parser.feed(data, stream=stream):
+                    if signing is not None and not signing.accept(msg.get_msgId(), frame):
+                        continue  # refused: counted in signing.counters, never logged nor handled
                     if self.tlog is not None:
-                        self.tlog.write(self.time_s, frame)
+                        record = getattr(self.tlog, "write_received", None)
+                        if record is not None:
+                            record(self.time_s, frame)  # a flood is counted there, not stored
+                        else:
+                            self.tlog.write(self.time_s, frame)
                     setattr(msg, PEER_ATTR, peer)
                     out.append((msg, peer))
             if len(out) >= max_messages:
@@ -531,7 +576,7 @@ class TcpServerTransport(Transport):
 
 def open_link(url: str = DEFAULT_URL, *, system_id: int = 1, component_id: int = 1,
               tlog: TlogWriter | None = None, peer_timeout_s: float = DEFAULT_PEER_TIMEOUT_S,
-              max_peers: int = MAX_UDP_PEERS) -> Transport:
+              max_peers: int = MAX_UDP_PEERS, signing_key: bytes | None = None) -> Transport:
     """Open a link from a connection string (see module docstring).
 
     Parameters
@@ -544,11 +589,17 @@ def open_link(url: str = DEFAULT_URL, *, system_id: int = 1, component_id: int =
         Records both directions.
     peer_timeout_s, max_peers
         ``udpin`` only: the peer table (see :class:`UdpServerTransport`).
+    signing_key : bytes, optional
+        MAVLink 2 signing key (32 bytes; :meth:`Transport.set_signing_key`).
     """
     kind, host, port = parse_url(url)
     kwargs = dict(system_id=system_id, component_id=component_id, tlog=tlog)
     if kind == "udpin":
-        return UdpServerTransport(host, port, max_peers=max_peers, peer_timeout_s=peer_timeout_s, **kwargs)
-    if kind == "udpout":
-        return UdpClientTransport(host, port, **kwargs)
-    return TcpServerTransport(host, port, **kwargs)
+        link = UdpServerTransport(host, port, max_peers=max_peers, peer_timeout_s=peer_timeout_s, **kwargs)
+    elif kind == "udpout":
+        link = UdpClientTransport(host, port, **kwargs)
+    else:
+        link = TcpServerTransport(host, port, **kwargs)
+    if signing_key is not None:
+        link.set_signing_key(signing_key)
+    return link

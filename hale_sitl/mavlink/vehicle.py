@@ -24,6 +24,22 @@ TIMESYNC, PING, MESSAGE_INTERVAL) go to the requester only; PARAM_VALUE
 after an accepted PARAM_SET, STATUSTEXT, HOME_POSITION after a change,
 MISSION_CURRENT after a change and MISSION_ITEM_REACHED go to everyone.
 
+What one peer can make us send is bounded (:class:`ReplyLimits`): each
+peer has a bucket of reply messages refilled at
+:data:`REPLY_RATE_PER_S` per second of wall time (capacity
+:data:`REPLY_BURST`, or a whole parameter list if larger); a reply, or a
+broadcast caused by its request, takes one; with the bucket empty it is not
+sent (``limits.replies_dropped``).  A PARAM_REQUEST_LIST repeated by the
+same peer within :data:`LIST_MIN_INTERVAL_S`, or one the bucket cannot hold
+whole, is not answered (``limits.requests_dropped``); MISSION_REQUEST_LIST
+(one reply) and the item requests draw on the bucket.  Streams are bounded by the call
+rate of :meth:`VehicleServices.update` (one of each per call).
+
+Signing.  With a key on the transport (:meth:`Transport.set_signing_key`),
+what changes anything must be signed (:mod:`.signing`); SETUP_SIGNING is
+taken unsigned only while no key is set (as on a vehicle's USB port), and
+then only signed: an all-zero key removes signing.
+
 The autopilot plugs in with a ``handler`` object (every method optional):
 ``command``, ``set_mode``, ``guided_item``, ``manual``, ``mission_changed``,
 ``set_current`` (see :class:`VehicleServices`).
@@ -33,6 +49,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -115,6 +132,16 @@ when the snapshot gives a voltage; RC_RECEIVER once manual input was seen
 
 RC_TIMEOUT_S = 1.0
 """Manual input older than this [s of simulation time] is RC unhealthy."""
+
+REPLY_RATE_PER_S = 200.0
+"""Replies [messages per wall second] one peer can draw on average."""
+REPLY_BURST = 100
+"""Replies one peer can draw at once (the bucket holds at least one whole
+parameter list more)."""
+LIST_MIN_INTERVAL_S = 1.0
+"""A peer's PARAM_REQUEST_LIST repeated sooner [s of wall time] is not answered."""
+MAX_LIMITED_PEERS = 64
+"""Peers whose buckets are remembered (the oldest is forgotten first)."""
 
 MAX_MISSION_ITEMS = 1000
 MISSION_TYPES = (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY)
@@ -207,6 +234,81 @@ class VehicleSnapshot:
     mission_seq: int | None = None
     named_values: tuple = ()
     prearm_ok: bool = True
+
+
+@dataclass
+class LimitCounters:
+    """What the per-peer reply limits withheld (monotonic)."""
+
+    replies_dropped: int = 0
+    """Replies (or broadcasts caused by a request) not sent: bucket empty."""
+    requests_dropped: int = 0
+    """List requests not answered (repeated too soon, or too big for the bucket)."""
+
+
+class ReplyLimits:
+    """Per-peer token buckets of reply messages (wall clock).
+
+    Parameters
+    ----------
+    rate_per_s : float
+        Refill rate [messages/s].
+    burst : int
+        Capacity [messages].
+    clock : callable
+        Wall clock [s] (``time.monotonic``).
+    """
+
+    def __init__(self, rate_per_s: float = REPLY_RATE_PER_S, burst: int = REPLY_BURST,
+                 list_interval_s: float = LIST_MIN_INTERVAL_S, clock: Callable[[], float] = time.monotonic) -> None:
+        self.rate_per_s, self.burst, self.list_interval_s = float(rate_per_s), int(burst), float(list_interval_s)
+        self.clock = clock
+        self.counters = LimitCounters()
+        self._buckets: dict = {}  # peer -> [tokens, wall time of the last refill], oldest first
+        self._lists: dict = {}  # (peer, kind) -> wall time of the last answered list
+
+    def _bucket(self, peer, capacity: int) -> list:
+        now = self.clock()
+        b = self._buckets.pop(peer, None)
+        if b is None:
+            b = [float(capacity), now]
+        else:
+            b[0] = min(float(capacity), b[0] + (now - b[1]) * self.rate_per_s)
+            b[1] = now
+        self._buckets[peer] = b  # most recent last
+        while len(self._buckets) > MAX_LIMITED_PEERS:
+            self._buckets.pop(next(iter(self._buckets)))
+        return b
+
+    def take(self, peer, capacity: int) -> bool:
+        """One reply to ``peer``: True if it may be sent (counted if not)."""
+        b = self._bucket(peer, capacity)
+        if b[0] >= 1.0:
+            b[0] -= 1.0
+            return True
+        self.counters.replies_dropped += 1
+        return False
+
+    def allow_list(self, peer, kind: str, size: int, capacity: int) -> bool:
+        """A list request of ``size`` replies from ``peer``: True if it is answered."""
+        now = self.clock()
+        last = self._lists.get((peer, kind))
+        if (last is not None and now - last < self.list_interval_s) or self._bucket(peer, capacity)[0] < size:
+            self.counters.requests_dropped += 1
+            return False
+        self._lists.pop((peer, kind), None)
+        self._lists[(peer, kind)] = now
+        while len(self._lists) > 2 * MAX_LIMITED_PEERS:
+            self._lists.pop(next(iter(self._lists)))
+        return True
+
+    def forget(self, peers) -> None:
+        """Drop the state of peers no longer on the link (all but ``peers``)."""
+        keep = set(peers)
+        for p in [p for p in self._buckets if p not in keep and p is not None]:
+            del self._buckets[p]
+        for k in [k for k in self._lists if k[0] not in keep and k[0] is not None]:
+            del self._lists[k]
 
 
 def _version_word(version: str) -> int:
@@ -325,6 +427,9 @@ class VehicleServices:
         self._statustext_id = 0
         self._manual_time_s: float | None = None
         self._peer = None  # requester of the message being handled
+        self._handling = False  # inside handle(): what is sent is charged to the requester
+        self.limits = ReplyLimits()
+        """Per-peer reply budget (:class:`ReplyLimits`; replace to change the rates)."""
         self.time_s = 0.0
         self.ignored = 0
         """Messages addressed to another system or not handled."""
@@ -389,13 +494,20 @@ class VehicleServices:
                     self._send(m, peer)
 
     def _forget_gone_peers(self) -> None:
+        alive = set(self.transport.peers)
         if self.peer_streams:
-            alive = set(self.transport.peers)
             for peer in [p for p in self.peer_streams if p not in alive]:
                 del self.peer_streams[peer]
+        self.limits.forget(alive)
+
+    def _capacity(self) -> int:
+        return max(self.limits.burst, len(self.params) + 16)
 
     def _send(self, msg, peer=None) -> None:
-        """To ``peer`` (None: every peer)."""
+        """To ``peer`` (None: every peer); while a request is handled, charged
+        to the requester's reply budget (dropped if it is spent)."""
+        if self._handling and not self.limits.take(self._peer, self._capacity()):
+            return
         self.transport.send(msg, time_s=self.time_s, peer=peer)
 
     def _reply(self, msg) -> None:
@@ -591,10 +703,12 @@ class VehicleServices:
         if on is None or not self._for_us(msg):
             self.ignored += 1
             return
+        self._handling = True
         try:
             on(msg)
         finally:
             self._peer = None
+            self._handling = False
 
     def _hook(self, name: str):
         return getattr(self.handler, name, None) if self.handler is not None else None
@@ -607,6 +721,8 @@ class VehicleServices:
         )
 
     def _on_param_request_list(self, msg) -> None:
+        if not self.limits.allow_list(self._peer, "param", len(self.params), self._capacity()):
+            return
         for name in self.params.names():
             self._reply(self._param_value(name))
 
@@ -874,6 +990,36 @@ class VehicleServices:
         answer."""
         if msg.target_system == 0 and msg.target_component == 0:
             self._reply(M.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    # signing
+    def _on_setup_signing(self, msg) -> None:
+        """SETUP_SIGNING: unsigned only while no key is set (the transport
+        refuses it unsigned once one is); an all-zero key removes signing."""
+        key = bytes(msg.secret_key)
+        if self.transport.signing is None and not any(key):
+            self.ignored += 1
+            return
+        self.transport.set_signing_key(key if any(key) else None, int(msg.initial_timestamp) or None)
+        self.statustext("MAVLink 2 signing " + ("key set" if any(key) else "removed"),
+                        M.MAV_SEVERITY_NOTICE if any(key) else M.MAV_SEVERITY_WARNING)
+
+    def link_counters(self, prefix: str = "gcs") -> dict:
+        """The GCS link's counters for a run summary: packets, drops, signing
+        refusals, reply limits, tlog drops (keys ``<prefix>_...``)."""
+        t = self.transport
+        c = t.counters
+        out = {"received": c.received, "sent": c.sent, "dropped": c.dropped, "send_errors": c.send_errors,
+               "scan_limited": c.scan_limited, "ignored": self.ignored, "signing": t.signing is not None,
+               "replies_limited": self.limits.counters.replies_dropped,
+               "requests_limited": self.limits.counters.requests_dropped}
+        if t.signing is not None:
+            sc = t.signing.counters
+            out.update(signed_accepted=sc.accepted_signed, unsigned_accepted=sc.accepted_unsigned,
+                       refused_unsigned=sc.refused_unsigned, refused_bad_signature=sc.refused_bad_signature,
+                       refused_replay=sc.refused_replay)
+        if t.tlog is not None:
+            out["tlog_dropped"] = getattr(t.tlog, "dropped", 0)
+        return {f"{prefix}_{k}": v for k, v in out.items()}
 
     def _on_heartbeat(self, msg) -> None:
         """Ground-station heartbeats need no answer."""

@@ -8,7 +8,14 @@ the tests).  There is one implementation of the physics; the compiled one is
 the same function.
 
 ``env`` is a float array ``[rho, speed_of_sound, g, wind_N, wind_E, wind_D]``
-(SI; :mod:`hale_sitl.environment` builds it).  ``mt`` is the aircraft's
+(SI; :mod:`hale_sitl.environment` builds it), optionally followed by the wind
+at every aerodynamic point: ``env[ENV_POINT_WIND + 3 k : ENV_POINT_WIND + 3 k + 3]``
+is the air velocity [m/s, NED] at the quarter chord of strip ``k`` (both
+half-wings, then the tail strips, in the order of ``mt``; length
+``ENV_POINT_WIND + 3 n_strips``).  Without it the wind ``env[3:6]`` is
+uniform, the special case (the same numbers, bit for bit, as a per-point array
+holding ``env[3:6]`` at every point).  ``env[3:6]`` is always the wind at the
+body origin (the compressibility Mach number).  ``mt`` is the aircraft's
 :class:`~hale_sitl.model.tensors.ModelTensors`.
 
 Modelling choices where the paper is silent or approximate (documented in
@@ -23,14 +30,19 @@ docs/model.md):
   relative velocity; the twist rotates the coefficients, not the force axes;
 * the compressibility factor 1/sqrt(1 - Mach^2) multiplies C_L0 and C_Lalpha,
   with Mach the airspeed of the body origin over the speed of sound;
-* wind is uniform: strips see the body-axes air velocity v - C w_NED.
+* strips see the body-axes air velocity v - C w_NED with the wind w_NED at
+  their own aerodynamic point (per-point wind), or the uniform env[3:6].
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-ENV_RHO, ENV_A, ENV_G = 0, 1, 2  # env[3:6] is the wind in NED [m/s]
+ENV_RHO, ENV_A, ENV_G = 0, 1, 2  # env[3:6] is the wind in NED [m/s] at the body origin
+ENV_WIND = 3
+"""env[ENV_WIND:ENV_WIND + 3]: wind at the body origin [m/s, NED] (all points when uniform)."""
+ENV_POINT_WIND = 6
+"""env[ENV_POINT_WIND + 3 k : + 3]: wind at strip k's aerodynamic point [m/s, NED], when present."""
 
 
 def euler_dcm(phi, theta, psi):
@@ -147,11 +159,12 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     # real, or complex when any argument is (the complex step): positions enter through C, qb and xi
     zero = 0.0 * (C[0, 0] + v_b[0] + omega_b[0] + np.sum(qb) + np.sum(sb) + np.sum(xi) + np.sum(eta) + u[0]
                   + env[0])
-    # air velocity of the body origin, body axes: v - C w_NED
+    # air velocity of the body origin, body axes: v - C w_NED (Eq. 5 with the wind at the origin)
     va0 = v_b[0] - (C[0, 0] * env[3] + C[0, 1] * env[4] + C[0, 2] * env[5])
     va1 = v_b[1] - (C[1, 0] * env[3] + C[1, 1] * env[4] + C[1, 2] * env[5])
     va2 = v_b[2] - (C[2, 0] * env[3] + C[2, 1] * env[4] + C[2, 2] * env[5])
     beta_c = 1.0 / np.sqrt(1.0 - (va0 * va0 + va1 * va1 + va2 * va2) / (a_sound * a_sound))  # compressibility
+    per_point = env.shape[0] >= ENV_POINT_WIND + 3 * ns  # a wind for every aerodynamic point
     F = np.zeros(3) + zero
     M = np.zeros(3) + zero
     Q = np.zeros(nq) + zero
@@ -172,9 +185,16 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
             for j in range(nt):
                 psi += mt.Pt[k, j] * xi[j]
                 psidot += mt.Pt[k, j] * eta[j]
-            vx = cx[0] * va0 + cx[1] * va1 + cx[2] * va2
-            vy = cy[0] * va0 + cy[1] * va1 + cy[2] * va2
-            vz = cz[0] * va0 + cz[1] * va1 + cz[2] * va2
+            if per_point:  # the wind at this strip's own point: v - C w_k (same operations as va)
+                o = ENV_POINT_WIND + 3 * k
+                wa0 = v_b[0] - (C[0, 0] * env[o] + C[0, 1] * env[o + 1] + C[0, 2] * env[o + 2])
+                wa1 = v_b[1] - (C[1, 0] * env[o] + C[1, 1] * env[o + 1] + C[1, 2] * env[o + 2])
+                wa2 = v_b[2] - (C[2, 0] * env[o] + C[2, 1] * env[o + 1] + C[2, 2] * env[o + 2])
+            else:
+                wa0, wa1, wa2 = va0, va1, va2
+            vx = cx[0] * wa0 + cx[1] * wa1 + cx[2] * wa2
+            vy = cy[0] * wa0 + cy[1] * wa1 + cy[2] * wa2
+            vz = cz[0] * wa0 + cz[1] * wa1 + cz[2] * wa2
             wx = cx[0] * omega_b[0] + cx[1] * omega_b[1] + cx[2] * omega_b[2]
             wy = cy[0] * omega_b[0] + cy[1] * omega_b[1] + cy[2] * omega_b[2]
             wz = cz[0] * omega_b[0] + cz[1] * omega_b[1] + cz[2] * omega_b[2]
@@ -374,6 +394,30 @@ def rk4_trajectory_velocities(t, x, u, env, mt, h, n, n_rows):
     sensor period crosses into compiled code once for both."""
     traj = rk4_trajectory(t, x, u, env, mt, h, n)
     return traj, velocities_rows(traj[n - n_rows:], mt)
+
+
+def aero_points_ned(x, mt):
+    """Positions [m, NED] of the aerodynamic points (the quarter chord of every
+    strip, in the kernel's order), (n_strips, 3): R + C^T C_i^T (r + U q e_z),
+    the deformed position of Eq. (5) (the torsion turns the section about its
+    elastic axis and moves the quarter chord by a negligible xi x_ac; left out).
+    Plain numpy, outside the compiled kernel (the plant calls it once per
+    sensor period to evaluate the wind at every point)."""
+    ns, nb2 = mt.n_strips, mt.nb2
+    pos = np.asarray(x, dtype=float)
+    key = id(mt)
+    cached = _POINT_GEOMETRY.get(key)
+    if cached is None or cached[0] is not mt:
+        # body-axes position: C_i^T r = rx Cx + ry Cy + rz Cz (rows of C_i); bending adds (U q) Cz
+        r0 = mt.rx[:ns, None] * mt.Cx[:ns] + mt.ry[:ns, None] * mt.Cy[:ns] + mt.rz[:ns, None] * mt.Cz[:ns]
+        cached = _POINT_GEOMETRY[key] = (mt, r0, np.ascontiguousarray(mt.Ub[:ns]), np.ascontiguousarray(mt.Cz[:ns]))
+    _, r0, Ub, Cz = cached
+    r_b = r0 + (Ub @ pos[6:6 + nb2])[:, None] * Cz if nb2 else r0
+    C = euler_dcm(pos[3], pos[4], pos[5])
+    return pos[0:3][None, :] + r_b @ C
+
+
+_POINT_GEOMETRY: dict = {}  # id(mt) -> (mt, undeformed body-axes positions, U, third rows of C_i)
 
 
 _COMPILED = None

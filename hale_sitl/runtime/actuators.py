@@ -35,6 +35,17 @@ goes unstable at ~87 rad/s once the servo lag reaches 0.05 s, and that the
 destabilising effect of rigid-body feedback the paper reports disappears for
 lags of 0.02 s and more.  0.005 s keeps the paper's setting meaningful.
 
+Faults (:class:`ActuatorFault`, from a scenario's start time on, by
+simulation time): ``stuck`` (the servo holds ``value`` (normalised) or, without
+one, where it was at the onset), ``floating`` (the command is lost; the
+surface trails to ``value``, default 0, the streamlined position -- no
+hinge-moment model -- through its lag), ``effectiveness`` (the servo moves as
+commanded, the input the equations see is ``factor`` times it: a damaged or
+partly jammed surface), ``engine_out`` (the target thrust of the channel's
+engine pair is 0; it spins down through the thrust lag).  The inputs of
+Eq. (43) give one thrust to each symmetric engine pair, so an engine out is a
+pair out (two of the eight engines, no yawing moment).
+
 Bad commands are never passed on: a NaN/inf channel holds its last valid
 value (``nonfinite`` counter), a value outside its range is clipped
 (``out_of_range`` counter).  Counters count channel values, not messages.
@@ -42,6 +53,7 @@ value (``nonfinite`` counter), a value outside its range is clipped
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,6 +75,49 @@ class ClampCounters:
     nonfinite: int = 0
     out_of_range: int = 0
     commands: int = 0
+
+
+FAULT_KINDS = ("stuck", "floating", "effectiveness", "engine_out")
+
+
+@dataclass(frozen=True)
+class ActuatorFault:
+    """One actuator fault, active for ``start_s <= t < end_s`` [s of simulation time].
+
+    Attributes
+    ----------
+    channel : int
+        Input index of Eq. (43) (:data:`hale_sitl.model.layout.INPUT_NAMES`).
+    kind : str
+        One of :data:`FAULT_KINDS` (``engine_out`` only on a thrust channel).
+    start_s, end_s : float
+        Active interval [s].
+    value : float or None
+        ``stuck`` / ``floating`` position as a normalised command (None: stuck
+        where it is at the onset; floating at 0).
+    factor : float
+        ``effectiveness``: input per servo position, 0..1.
+    """
+
+    channel: int
+    kind: str
+    start_s: float = 0.0
+    end_s: float = math.inf
+    value: float | None = None
+    factor: float = 1.0
+
+    def __post_init__(self):
+        if self.kind not in FAULT_KINDS:
+            raise ValueError(f"actuator fault kind {self.kind!r}: expected one of {', '.join(FAULT_KINDS)}")
+        if not 0 <= self.channel < N_INPUTS:
+            raise ValueError(f"actuator fault channel {self.channel}: expected 0..{N_INPUTS - 1}")
+        if self.kind == "engine_out" and not THRUST.start <= self.channel < THRUST.stop:
+            raise ValueError(f"engine_out needs a thrust channel, not {INPUT_NAMES[self.channel]}")
+        if not self.end_s > self.start_s:
+            raise ValueError(f"actuator fault: end {self.end_s} s must come after start {self.start_s} s")
+
+    def active(self, time_s: float) -> bool:
+        return self.start_s <= time_s < self.end_s
 
 
 class ActuatorModel:
@@ -104,6 +159,14 @@ class ActuatorModel:
         """Last accepted (clamped) normalised command."""
         self.counters = ClampCounters()
         self._h = None
+        self.faults: tuple = ()
+        """:class:`ActuatorFault` s applied by :meth:`advance` (set with :meth:`set_faults`)."""
+        self._stuck_at: dict = {}
+
+    def set_faults(self, faults) -> None:
+        """Actuator faults from now on (a sequence of :class:`ActuatorFault`)."""
+        self.faults = tuple(faults)
+        self._stuck_at = {}
 
     def normalise(self, u) -> np.ndarray:
         """Inputs of Eq. (43) -> normalised command (inverse of the scaling)."""
@@ -132,12 +195,36 @@ class ActuatorModel:
         self.target = c * self.scale
         return c
 
-    def advance(self, h_s: float) -> np.ndarray:
-        """Move the inputs one physics step ``h_s`` [s] towards the target."""
+    def advance(self, h_s: float, time_s: float | None = None) -> np.ndarray:
+        """Move the inputs one step ``h_s`` [s] towards the target; returns the
+        inputs of Eq. (43) the equations see over the step.  ``time_s``: the
+        simulation time at the start of the step [s], for the faults."""
         if h_s != self._h:
             with np.errstate(divide="ignore", over="ignore"):
                 self._k = np.where(self.tau > 0, -np.expm1(-h_s / np.maximum(self.tau, 1e-300)), 1.0)
             self._h, self._dmax = h_s, self.rate * h_s
-        du = np.clip(self._k * (self.target - self.u), -self._dmax, self._dmax)
+        active = [f for f in self.faults if time_s is not None and f.active(time_s)]
+        if not active:
+            du = np.clip(self._k * (self.target - self.u), -self._dmax, self._dmax)
+            self.u = self.u + du
+            return self.u
+        target = self.target.copy()
+        for f in active:
+            if f.kind == "floating":
+                target[f.channel] = (f.value or 0.0) * self.scale[f.channel]
+            elif f.kind == "engine_out":
+                target[f.channel] = 0.0
+        du = np.clip(self._k * (target - self.u), -self._dmax, self._dmax)
         self.u = self.u + du
-        return self.u
+        for f in active:
+            if f.kind == "stuck":
+                key = id(f)
+                if key not in self._stuck_at:  # where it is at the onset, or the value given
+                    self._stuck_at[key] = (self.u[f.channel] - du[f.channel] if f.value is None
+                                           else f.value * self.scale[f.channel])
+                self.u[f.channel] = self._stuck_at[key]
+        out = self.u.copy()
+        for f in active:
+            if f.kind == "effectiveness":
+                out[f.channel] *= f.factor
+        return out

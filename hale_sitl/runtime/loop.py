@@ -249,6 +249,8 @@ class RunLoop:
             if not resend:
                 hil.send_state(t, out.truth)
                 hil.send_elastic(t, out.elastic)
+                if out.wing is not None and hasattr(hil, "send_wing"):
+                    hil.send_wing(t, out.wing)
             return hil.send_sensors(t, out.imu)
 
     def _peers(self) -> set:

@@ -10,7 +10,8 @@ steps of ``h``):
    call together with V = M(q)^-1 p of the states that need it
    (``dynamics.rk4_trajectory_velocities``); a truth-log row per physics step;
 3. the environment (ISA density and speed of sound at the new altitude, the
-   wind) is updated -- once per sensor period;
+   wind: uniform, or with :meth:`Plant.set_disturbance` the wind at every
+   aerodynamic point at its own position) is updated -- once per sensor period;
 4. divergence checks (:class:`DivergenceError`);
 5. sensors read the state at the end of the period.
 
@@ -161,6 +162,8 @@ class PlantOutput:
     elastic: ElasticSample
     controls: np.ndarray
     """Normalised command held by the actuators (7)."""
+    wing: np.ndarray | None = None
+    """Wing sensor readings, in the aircraft file's channel order (``sensors.wing_set.names``)."""
 
 
 @dataclass
@@ -196,6 +199,9 @@ class Plant:
         self.isa = isa or isa_table()
         self.origin = GeodeticOrigin(config.lat_deg, config.lon_deg, config.altitude_m)
         self.wind_ned = np.array(config.wind_ned_m_s, dtype=float)
+        self.disturbance = None  # a WindField (hale_sitl.environment) added to wind_ned at every aerodynamic point
+        self.output_filter = None  # PlantOutput -> PlantOutput (sensor faults, hale_sitl.runtime.faults)
+        self._wind_origin = self.wind_ned
         self.g = STANDARD_GRAVITY
         self.air = self.isa(config.altitude_m)
         self.env = self._env()
@@ -208,7 +214,7 @@ class Plant:
         self.x = x
         self.actuators = ActuatorModel(self.fa.aircraft, self.trim.u0)
         self.sensors = SensorSuite(self.fa, self.origin, rng if rng is not None else np.random.default_rng(config.seed),
-                                   config.sensors, self.isa)
+                                   config.sensors, self.isa, period_s=1.0 / config.sensor_rate_hz)
         self.recorder = recorder
         self.counters = PlantCounters()
         self._diverged_in_kernel = ""
@@ -251,6 +257,15 @@ class Plant:
         self.wind_ned = np.array(wind_ned_m_s, dtype=float).reshape(3)
         self.env = self._env()
 
+    def set_disturbance(self, wind_field) -> None:
+        """Non-uniform wind from now on: ``wind_field.wind_at(t, points)``
+        (:mod:`hale_sitl.environment.disturbances`) at every aerodynamic point,
+        added to the uniform :attr:`wind_ned` (SIM_WIND_N/E/D); evaluated once
+        per sensor period (zero-order hold) at each point's own position and
+        time.  None: uniform wind only."""
+        self.disturbance = wind_field
+        self.env = self._env()
+
     def set_noise(self, enabled: bool) -> None:
         self.sensors.set_noise(enabled)
 
@@ -278,7 +293,17 @@ class Plant:
     def _env(self, still: bool = False) -> np.ndarray:
         a = self.air
         w = np.zeros(3) if still else self.wind_ned
-        return np.array([a.density_kg_m3, a.speed_of_sound_m_s, self.g, w[0], w[1], w[2]])
+        if still:
+            return np.array([a.density_kg_m3, a.speed_of_sound_m_s, self.g, w[0], w[1], w[2]])
+        if self.disturbance is None:
+            self._wind_origin = w
+            return np.array([a.density_kg_m3, a.speed_of_sound_m_s, self.g, w[0], w[1], w[2]])
+        # per-point wind: each aerodynamic point at its own position, one time for all (simulation time)
+        points = dynamics.aero_points_ned(self.x, self.fa.tensors)
+        R = self.x[:3]
+        winds = self.disturbance.wind_at(self.time_s, np.vstack((R[None, :], points))) + w
+        self._wind_origin = winds[0]
+        return np.concatenate(([a.density_kg_m3, a.speed_of_sound_m_s, self.g], winds.ravel()))
 
     def altitude_m(self, x=None) -> float:
         x = self.x if x is None else x
@@ -305,7 +330,7 @@ class Plant:
         n = self.config.substeps
         # actuators advance once per sensor period (zero-order hold over the
         # sub-steps); the sub-steps run in one compiled call
-        u = act.advance(self.dt)
+        u = act.advance(self.dt, t)
         rec, mt = self.recorder, self.fa.tensors
         try:
             # the sub-steps and V = M(q)^-1 p of the states that need it (all of
@@ -337,6 +362,8 @@ class Plant:
         self.air = self._cache[2]
         self.env = self._env()
         self.output = self._measure()
+        if self.output_filter is not None:
+            self.output = self.output_filter(self.output)
         return self.output
 
     def run(self, duration_s: float, controller=None) -> PlantOutput:
@@ -402,7 +429,7 @@ class Plant:
         if V is None:
             V = self.kernel.velocities(x, self.fa.tensors)
         C = dynamics.euler_dcm(phi, theta, psi)
-        air_b = V[self._sl_v] - C @ self.wind_ned
+        air_b = V[self._sl_v] - C @ self._wind_origin
         tas = math.sqrt(air_b.dot(air_b))  # = numpy.linalg.norm(air_b), to the bit
         v_stall = math.sqrt(2.0 * self._weight_n / (air.density_kg_m3 * self._wing_area_m2 * CL_MAX_STALL))
         if not tas >= STALL_FRACTION * v_stall:
@@ -421,11 +448,11 @@ class Plant:
         xdot, V, V_dot = k.motion(t, x, u, self.env, mt)
         self.counters.rhs_calls += 1
         s = self.sensors
-        kin = s.kinematics(t, x, V, V_dot, self.g, self.wind_ned, C_ned_to_b=C, air_b=air_b)
+        kin = s.kinematics(t, x, V, V_dot, self.g, self._wind_origin, C_ned_to_b=C, air_b=air_b)
         gps = s.gps(kin) if self.step_index % self.gps_every == 0 else None
         return PlantOutput(time_s=t, step=self.step_index, imu=s.imu(kin, self.air), gps=gps,
                            truth=s.truth(kin, self.air), elastic=s.elastic(kin, x, tips),
-                           controls=self.actuators.command.copy())
+                           controls=self.actuators.command.copy(), wing=s.wing_sensors.read(kin, x))
 
     def close(self) -> None:
         """Close the truth recorder (merge to truth.npz)."""

@@ -1,5 +1,5 @@
 """Truth log: the full state (Eq. 29), the inputs and the derived motion at
-the physics rate.
+the physics rate (or decimated to a lower rate, :meth:`TruthRecorder.set_rate`).
 
 Rows ``[t, x (n_state), u (7), c (7), d (10)]`` -- time [s], state, inputs of
 Eq. (43) applied by the actuators during the step that ENDS at t (the first
@@ -8,10 +8,19 @@ the derived columns of :data:`DERIVED` (body-axes velocities and tip values
 of the state of that row) -- are buffered and appended as raw little-endian
 float64 to ``truth.f64`` every ``chunk_rows`` rows, with ``flush``; the
 column names are written first to ``truth.json``.  :meth:`TruthRecorder.close`
-merges everything into ``truth.npz`` and removes the raw file.  If the
+merges everything into ``truth.npz`` in bounded memory (chunk by chunk,
+:func:`hale_sitl.chunked.rows_to_npz_chunked`: a few MiB whatever the
+length of the run) and removes the raw file.  If the
 process dies before ``close`` (SIGKILL) at most one chunk is lost and
 :func:`read_truth` still reads the raw file, with the same arrays.  SIGTERM
 and Ctrl-C go through ``close`` (see :mod:`hale_sitl.runtime.loop`).
+
+Size: ``8 * n_cols`` bytes per row, ``n_cols = 1 + n_state + 14 + 10`` (53
+with 2 bending and 2 torsion modes per half-wing: 424 B per row); at the
+physics rate of the default plant (500 Hz) 763 MB per simulated hour, at
+``--truth-rate 10`` 15.3 MB (see docs/runtime.md).  Decimation keeps the
+first row of every ``1 / rate`` interval of simulation time (rows at
+``t = k / rate`` when the physics step divides it): samples, not averages.
 
 Arrays of a truth log (``read_truth``), one row per physics step:
 
@@ -31,11 +40,12 @@ Arrays of a truth log (``read_truth``), one row per physics step:
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 
-from hale_sitl.chunked import ChunkedRows, read_rows, save_npz_atomic
+from hale_sitl.chunked import ChunkedRows, read_rows, rows_to_npz_chunked
 
 RAW_NAME = "truth.f64"
 META_NAME = "truth.json"
@@ -81,6 +91,23 @@ class TruthRecorder:
         npz = self.dir / NPZ_NAME
         if npz.exists():
             npz.unlink()
+        self.rate_hz: float | None = None
+        """Rows per simulated second (None: every row appended is kept)."""
+        self._last_bin: int | None = None
+        self._last_t: float | None = None
+        self.skipped = 0
+        """Rows not kept by the decimation."""
+
+    def set_rate(self, rate_hz: float | None) -> None:
+        """Keep the first row of every ``1 / rate_hz`` [s] of simulation time
+        (None: all rows).  Rows already kept stay."""
+        if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"truth-log rate must be a finite rate > 0 Hz (got {rate_hz})")
+        self.rate_hz = None if rate_hz is None else float(rate_hz)
+        self._last_bin = None if rate_hz is None or self._last_t is None else self._bin(self._last_t)
+
+    def _bin(self, t: float) -> int:
+        return math.floor(t * self.rate_hz + 1e-6)  # the 1/rate interval of t (round-off tolerant)
 
     @property
     def path(self) -> Path:
@@ -101,6 +128,13 @@ class TruthRecorder:
             (v_body, omega_body, tip deflection r/l, tip twist r/l); NaN if
             omitted.
         """
+        if self.rate_hz is not None:
+            k = self._bin(t)
+            if self._last_bin is not None and k <= self._last_bin:
+                self.skipped += 1
+                return
+            self._last_bin = k
+        self._last_t = t
         row = self._chunks.slot()
         a, b, c = self._cols
         row[0] = t
@@ -120,11 +154,20 @@ class TruthRecorder:
         self._chunks.flush()
 
     def close(self) -> Path:
-        """Flush, merge into ``truth.npz`` and remove the raw file (idempotent)."""
+        """Flush, merge into ``truth.npz`` chunk by chunk (bounded memory) and
+        remove the raw file (idempotent)."""
         if self.closed:
             return self.path
         self._chunks.close()
-        save_npz_atomic(self.path, _read_raw(self.dir))
+        ns, ni = len(self.state_names), len(self.input_names)
+        columns = {"t": 0, "x": (1, 1 + ns), "u": (1 + ns, 1 + ns + ni), "command": (1 + ns + ni, 1 + ns + 2 * ni)}
+        c = self._cols[2]
+        for name, cols in DERIVED:
+            columns[name] = (c, c + len(cols))
+            c += len(cols)
+        rows_to_npz_chunked(self.path, self.dir / RAW_NAME, self.n_cols, columns,
+                            extra={"state_names": np.array(self.state_names),
+                                   "input_names": np.array(self.input_names)})
         (self.dir / RAW_NAME).unlink(missing_ok=True)
         self.closed = True
         return self.path

@@ -1,0 +1,87 @@
+"""Bad input to every subcommand: one line on stderr, exit 2, no traceback,
+nothing created on disk, quickly (the checks run before any trim or design).
+
+Each case is run as a user runs it (a subprocess in an empty folder).
+"""
+
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+SITL = [sys.executable, "-m", "hale_sitl.cli"]
+AUTOPILOT = [sys.executable, "-m", "autopilot.main"]
+
+CASES = [
+    (SITL, "analyze --speed nan", "--speed"),
+    (SITL, "analyze --speed 400", "Mach 1.36"),
+    (SITL, "analyze --modes 0,0", "bending"),
+    (SITL, "analyze --aircraft missing.toml", "missing.toml"),
+    (SITL, "design --speed -5", "--speed"),
+    (SITL, "design --speeds 40,400", "Mach"),
+    (SITL, "design --out nodir/gains.json", "nodir"),
+    (SITL, "design --altitude inf", "--altitude"),
+    (SITL, "respond --dt 0", "--dt"),
+    (SITL, "respond --duration 1e9 --dt 1e-3", "samples"),
+    (SITL, "respond --out-dir /proc/nope", "--out-dir"),
+    (SITL, "flutter --altitudes foo", "--altitudes"),
+    (SITL, "flutter --altitudes 0:1000:0", "--altitudes"),
+    (SITL, "flutter --altitudes 0,900000", "atmosphere"),
+    (SITL, "flutter --workers 0", "--workers"),
+    (SITL, "flutter --v-start nan", "--v-start"),
+    (SITL, "flutter --plot nodir/f.png", "nodir"),
+    (SITL, "fly --speed 400", "Mach"),
+    (SITL, "fly --log-dir /proc/nope", "--log-dir"),
+    (SITL, "fly --perturb zz=1", "--perturb"),
+    (SITL, "fly --signing-passphrase-file missing.txt", "missing.txt"),
+    (SITL, "fly --speed-factor abc", "--speed-factor"),
+    (SITL, "fly --gains g.json", "g.json"),
+    (SITL, "fly --altitude 1e9", "--altitude"),
+    (SITL, "plant --truth-rate 0", "--truth-rate"),
+    (SITL, "plant --hil udpin:127.0.0.1:0 --hil-signing-passphrase-file missing.txt", "--hil-signing"),
+    (SITL, "plant --signing-passphrase-file missing.txt --gcs udpin:127.0.0.1:0", "missing.txt"),
+    (AUTOPILOT, "--gains missing.json", "missing.json"),
+    (AUTOPILOT, "--gains g.json --duration -1", "--duration"),
+    (AUTOPILOT, "--gains g.json --airspeed nan", "--airspeed"),
+    (AUTOPILOT, "--gains g.json --hil foo:1:2", "--hil"),
+    (AUTOPILOT, "--gains g.json --state-rate abc", "--state-rate"),
+    (AUTOPILOT, "--gains g.json --log-dir /proc/nope", "--log-dir"),
+    (AUTOPILOT, "--gains g.json --signing-passphrase-file missing.txt", "missing.txt"),
+    (AUTOPILOT, "--mode CRUISE", "--gains"),
+    (AUTOPILOT, "--gains g.json --gcs udpin:no.such.host.invalid:14550", "resolved"),
+]
+
+
+@pytest.mark.parametrize("prog, argv, word", CASES, ids=[f"{'ap' if c[0] is AUTOPILOT else 'sitl'} {c[1]}"
+                                                          for c in CASES])
+def test_bad_input_is_one_line_exit_2_and_creates_nothing(tmp_path, prog, argv, word):
+    env = dict(os.environ, PYTHONPATH=os.getcwd() + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    (tmp_path / "g.json").write_text("{}")  # exists (its content is checked after the flags)
+    t0 = time.monotonic()
+    r = subprocess.run(prog + argv.split(), cwd=tmp_path, capture_output=True, text=True, timeout=60, env=env)
+    elapsed = time.monotonic() - t0
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2, r.stderr
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert word in lines[0], lines[0]
+    assert [p.name for p in tmp_path.iterdir()] == ["g.json"], "something was created on disk"
+    assert elapsed < 5.0, f"{elapsed:.1f} s"  # about 0.2-0.9 s here; a loaded CI machine is slower
+
+
+def test_autopilot_port_in_use_is_one_line(tmp_path):
+    import socket
+
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", 0))
+    try:
+        (tmp_path / "g.json").write_text("{}")
+        r = subprocess.run(AUTOPILOT + ["--gains", "g.json", "--gcs", f"udpin:127.0.0.1:{taken.getsockname()[1]}"],
+                           cwd=tmp_path, capture_output=True, text=True, timeout=60,
+                           env=dict(os.environ, PYTHONPATH=os.getcwd()))
+    finally:
+        taken.close()
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and "cannot listen" in lines[0], r.stderr
+    assert [p.name for p in tmp_path.iterdir()] == ["g.json"]
