@@ -542,7 +542,7 @@ def run_plant(args) -> int:
         st = loop.stats
         rtf = st.real_time_factor
         summary.update(stopped_by=st.stopped_by, real_time_factor=round(rtf, 3) if math.isfinite(rtf) else None,
-                       late_steps=st.late_steps, autopilot_silences=st.autopilot_silences,
+                       late_steps=st.late_steps, autopilot_silences=st.autopilot_silences, link_floods=st.floods,
                        lockstep_resends=st.lockstep_resends)
         if st.round_trip_s:
             p50, p99 = st.round_trip_percentiles_ms()

@@ -187,3 +187,40 @@ def test_cli_drops_a_foreign_system_and_reports_it(tmp_path):
     assert np.all(np.abs(command) <= 1.0)
     rec = dict(np.load(tmp_path / "client.npz"))
     assert len(rec["elastic"]) > 0.8 * 2.0 * 50  # the foreign "ELASTIC off" command was not obeyed
+
+
+def test_a_late_answer_during_a_flood_is_reported_as_a_flood_not_a_silence():
+    """The loop names what it sees: a quiet link whose autopilot does not answer is 'autopilot silent';
+    a link swamped by other traffic (garbage from another socket) while the answer is late is 'HIL
+    link flooded' with the count, the autopilot being still there."""
+    import socket
+
+    from hale_sitl.runtime.loop import RunLoop
+    from hale_sitl.runtime.plant import PlantConfig, make_plant
+
+    plant = make_plant(PlantConfig())
+    link = HilLink("udpin:127.0.0.1:0")
+    try:
+        loop = RunLoop(plant, "batch", hil=link, notice=lambda line: None)
+        before = loop._link_traffic()
+        pump(link, lambda: False, timeout_s=0.2)
+        assert loop._silence_words(before, 0.2) == "autopilot silent"
+        before = loop._link_traffic()
+        rng = np.random.default_rng(3)
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        addr = ("127.0.0.1", link.transport.local_address[1])
+        for _ in range(2000):
+            s.sendto(bytes(rng.integers(0, 256, 64, dtype=np.uint8)), addr)
+        s.close()
+        last = -1
+        for _ in range(200):  # drain until nothing more arrives
+            link.poll(0.02)
+            now = loop._link_traffic()
+            if now == last:
+                break
+            last = now
+        words = loop._silence_words(before, 0.2)
+        assert words.startswith("HIL link flooded"), words
+        assert loop._link_traffic() - before >= 1000
+    finally:
+        link.close()

@@ -63,6 +63,9 @@ ROUND_TRIP_SAMPLES = 100_000
 UNLOCKED_START_S = 1.0
 MODES = ("lockstep", "realtime", "batch")
 SILENT_SLICE_S = 0.05
+FLOOD_MESSAGES_PER_S = 2000.0
+"""Other traffic on the HIL link above this rate while the autopilot's answer is late: "flooded"
+(a lockstep autopilot itself sends ~1 message per sensor period, 250/s)."""
 """Lockstep, while the autopilot is silent: how often the GCS is served and
 the link is checked for a new peer [s of wall time]."""
 
@@ -92,6 +95,8 @@ class LoopStats:
     """Times the autopilot went silent (lockstep: no answer within
     ``lockstep_timeout_s``; real time: no actuator message for
     ``link_timeout_s``)."""
+    floods: int = 0
+    """Of those, the ones during which the HIL link was flooded by other traffic ("HIL link flooded")."""
     silent_wall_s: float = 0.0
     """Wall time spent with a silent autopilot [s] (completed silences)."""
     lateness_s: list = field(default_factory=list)
@@ -186,6 +191,8 @@ class RunLoop:
         self._stop = False
         self._rebase = False
         self._silent_since: float | None = None  # real time: wall time of the last command heard
+        self._heard_last: float | None = None
+        self._traffic_at_heard = 0
 
     # ------------------------------------------------------------ control
     def stop(self, reason: str = "stop requested") -> None:
@@ -256,15 +263,37 @@ class RunLoop:
     def _peers(self) -> set:
         return set(getattr(self.hil.transport, "peers", ()))
 
+    def _link_traffic(self) -> int:
+        """Datagrams' worth of everything that reached the HIL link: decoded, dropped, foreign."""
+        hil = self.hil
+        c = getattr(hil, "counters", None)
+        if c is None:
+            return 0
+        foreign = getattr(getattr(hil, "stats", None), "foreign_dropped", 0)
+        return int(c.received + c.dropped + foreign)
+
+    def _silence_words(self, traffic_before: int, waited_s: float) -> str:
+        """'autopilot silent', or 'HIL link flooded' when the link was busy with other traffic meanwhile
+        (the autopilot's answer queues behind a flood: it has not stopped)."""
+        extra = self._link_traffic() - traffic_before
+        if extra > FLOOD_MESSAGES_PER_S * max(waited_s, 1e-3):
+            return (f"HIL link flooded ({extra} other messages or dropped datagrams in {waited_s:.2f} s wall; "
+                    f"the autopilot's answer is queued behind them)")
+        return "autopilot silent"
+
     def _lockstep_command(self, out: PlantOutput, t_us: int):
         hil, st = self.hil, self.stats
         start = time.monotonic()
+        traffic0 = self._link_traffic()
         cmd = hil.wait_for_actuators(t_us, timeout_s=self.lockstep_timeout_s)
         if cmd is not None:
             st.round_trip_s.append(time.monotonic() - start)
             return cmd.controls
         st.autopilot_silences += 1
-        self.notice(f"plant: autopilot silent at t = {out.time_s:.3f} s, holding the last command, waiting (lockstep)")
+        words = self._silence_words(traffic0, time.monotonic() - start)
+        if words != "autopilot silent":
+            st.floods += 1
+        self.notice(f"plant: {words} at t = {out.time_s:.3f} s, holding the last command, waiting (lockstep)")
         peers = self._peers()
         next_resend = time.monotonic()
         for _ in range(10**9):  # bounded by stall_timeout_s, or by the stop flag
@@ -367,7 +396,10 @@ class RunLoop:
             if self._silent_since is None:
                 self._silent_since = heard
                 self.stats.autopilot_silences += 1
-                self.notice(f"plant: autopilot silent at t = {out.time_s:.3f} s (no actuator message for "
+                words = self._silence_words(self._traffic_at_heard, now - heard)
+                if words != "autopilot silent":
+                    self.stats.floods += 1
+                self.notice(f"plant: {words} at t = {out.time_s:.3f} s (no actuator message for "
                             f"{self.link_timeout_s:g} s wall), holding the trim command (real time)")
             return self._trim_command
         if self._silent_since is not None:
@@ -375,6 +407,8 @@ class RunLoop:
             self.stats.silent_wall_s += silent
             self._silent_since = None
             self.notice(f"plant: autopilot back after {silent:.1f} s wall")
+        if heard != self._heard_last:  # traffic count at the newest answer: the baseline of a silence
+            self._heard_last, self._traffic_at_heard = heard, self._link_traffic()
         return cmd.controls
 
     def _wait_until(self, deadline: float) -> None:

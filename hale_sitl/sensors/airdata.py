@@ -9,6 +9,8 @@ most (5 m / H)^2 / 8 ~ 1e-7 relative: far below any sensor noise.
 
 from __future__ import annotations
 
+import functools
+
 import math
 from dataclasses import dataclass
 
@@ -73,12 +75,8 @@ class IsaTable:
         return float(np.interp(pressure_pa, self._p_rev, self._h_rev))
 
 
-_DEFAULT: IsaTable | None = None
-
-
+@functools.lru_cache(maxsize=1)
 def isa_table() -> IsaTable:
-    """The shared default table (built on first use, ~10 ms)."""
-    global _DEFAULT
-    if _DEFAULT is None:
-        _DEFAULT = IsaTable()
-    return _DEFAULT
+    """The default table, built once per process on first use (~10 ms) and shared: an IsaTable is
+    never changed after it is built, so sharing it is safe; build your own for another grid."""
+    return IsaTable()
