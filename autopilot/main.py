@@ -93,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def check_args(args) -> str | None:
     """The first problem with the flags (one line), or None; creates nothing."""
-    from hale_sitl.cli_analyses import writable_folder_problem
+    from hale_sitl.inputs import link_problem, writable_folder_problem
 
     for opt, value, lo in (("--duration", args.duration, 0.0), ("--connect-timeout", args.connect_timeout, 0.0),
                            ("--state-rate", args.state_rate, 0.0), ("--airspeed", args.airspeed, 0.0),
@@ -102,13 +102,11 @@ def check_args(args) -> str | None:
             continue
         if math.isnan(value) or not value > lo or (opt != "--duration" and not math.isfinite(value)):
             return f"{opt} must be a finite number > {lo:g} (got {value})"
-    from hale_sitl.cli_plant import _link_problem
-
     held: list = []
     try:
         for opt, url in (("--hil", args.hil), ("--gcs", None if args.no_gcs else args.gcs)):
             if url is not None:
-                problem = _link_problem(opt, url, held)  # parsed, host resolved, a listening port tried
+                problem = link_problem(opt, url, held)  # parsed, host resolved, a listening port tried
                 if problem:
                     return problem
     finally:

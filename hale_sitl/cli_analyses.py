@@ -38,24 +38,7 @@ def one_line_errors(parser: argparse.ArgumentParser, prog: str) -> argparse.Argu
     return parser
 
 
-def writable_folder_problem(opt: str, path) -> str | None:
-    """Why files cannot be written in folder ``path`` (created if missing), or
-    None; nothing is created (see ``cli_plant``)."""
-    from .cli_plant import _writable_folder_problem
-
-    return _writable_folder_problem(opt, path)
-
-
-def writable_file_problem(opt: str, path) -> str | None:
-    """Why file ``path`` cannot be written (its folder must exist), or None;
-    nothing is created."""
-    p = Path(path)
-    if p.is_dir():
-        return f"{opt} {p}: is a folder"
-    parent = p.absolute().parent
-    if not parent.is_dir():
-        return f"{opt} {p}: folder {parent} does not exist"
-    return writable_folder_problem(opt, parent)
+from .inputs import writable_file_problem, writable_folder_problem  # noqa: E402,F401  (re-exported)
 
 
 def flight_condition_problem(speed_m_s: float | None, altitude_m: float | None, speed_opt: str = "--speed") -> str | None:

@@ -68,7 +68,6 @@ import math
 import os
 import signal
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -156,59 +155,8 @@ def _one_line_error(parser):
     parser.error = error
 
 
-def _writable_folder_problem(opt: str, path) -> str | None:
-    """Why files cannot be written in folder ``path`` (created if missing),
-    or None.  Nothing is created: the nearest existing ancestor is probed
-    with an unnamed temporary file."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        return f"{opt} {path}: exists and is not a folder"
-    existing = path.absolute()
-    for _ in range(len(existing.parts)):
-        if existing.exists():
-            break
-        existing = existing.parent
-    if not existing.is_dir():
-        return f"{opt} {path}: {existing} is not a folder"
-    try:
-        with tempfile.TemporaryFile(dir=existing):
-            pass
-    except OSError as e:
-        what = "the folder" if existing == path.absolute() else f"cannot create it: {existing}"
-        return f"{opt} {path}: {what} is not writable"
-    return None
-
-
-def _link_problem(opt: str, url: str, held: list) -> str | None:
-    """Why ``url`` cannot be opened (bad string, unknown host, port in use),
-    or None.  A listening socket is bound and kept in ``held`` (so that
-    ``--hil`` and ``--gcs`` on one port collide here too); the caller closes
-    them."""
-    import socket
-
-    from hale_sitl.mavlink.transport import parse_url
-
-    try:
-        kind, host, port = parse_url(url)
-    except ValueError as e:
-        return f"{opt}: {e}"
-    if kind == "udpout" and port == 0:
-        return f"{opt} {url}: udpout needs the remote's port (port 0 is only for udpin/tcpin)"
-    try:
-        socket.getaddrinfo(host, port, socket.AF_INET)
-    except OSError as e:
-        return f"{opt} {url}: host {host!r} cannot be resolved ({e.strerror or e})"
-    if kind == "udpout":
-        return None
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM if kind == "udpin" else socket.SOCK_STREAM)
-    held.append(sock)
-    try:
-        if kind == "tcpin":
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the link itself
-        sock.bind((host, port))
-    except OSError as e:
-        return f"{opt} {url}: cannot listen on {host}:{port} ({e.strerror or e})"
-    return None
+from .inputs import link_problem as _link_problem  # noqa: E402  (names the CLI and its tests use)
+from .inputs import writable_folder_problem as _writable_folder_problem  # noqa: E402
 
 
 def check_options(args) -> str | None:
@@ -308,36 +256,6 @@ def check_options(args) -> str | None:
         return (f"--speed {args.speed:g} is Mach {mach:.2f} at {args.altitude:g} m: "
                 f"beyond the model's Mach {MAX_MACH:g}")
     return None
-
-
-def build_parameter_store(*spec_lists):
-    """ParameterStore from plant/loop ``parameter_specs()`` (``apply`` wired to ``on_change``)."""
-    from hale_sitl.mavlink.params import Parameter, ParameterStore
-
-    store = ParameterStore()
-    for specs in spec_lists:
-        for s in specs:
-            apply = s["apply"]
-            store.add(Parameter(s["name"], s["default"], s["min"], s["max"], s["is_int"], s["description"],
-                                on_change=lambda _name, value, apply=apply: apply(value)))
-    return store
-
-
-def attach_gcs(loop, url: str, tlog=None, signing_key: bytes | None = None):
-    """Make the plant of ``loop`` the vehicle on a GCS link: opens ``url``,
-    registers the plant's and the loop's parameters (SIM_WIND_N/E/D,
-    SIM_NOISE, SIM_SPEEDUP) and sets ``loop.gcs``.  Returns the
-    :class:`~hale_sitl.mavlink.vehicle.VehicleServices`."""
-    from hale_sitl.mavlink.transport import open_link
-    from hale_sitl.mavlink.vehicle import VehicleServices, VehicleSnapshot
-
-    plant = loop.plant
-    link = open_link(url, tlog=tlog, signing_key=signing_key)
-    params = build_parameter_store(plant.parameter_specs(), loop.parameter_specs())
-    gcs = VehicleServices(link, params, lambda: VehicleSnapshot(
-        truth=plant.output.truth, controls=_controls16(plant.output.controls)))
-    loop.gcs = gcs
-    return gcs
 
 
 class StatusLine:
@@ -458,6 +376,7 @@ def run_plant(args) -> int:
     from hale_sitl.mavlink.tlog import TlogWriter
     from hale_sitl.runtime.loop import LinkLostError, RunLoop, stop_on_signals
     from hale_sitl.runtime.plant import DivergenceError, PlantConfig, make_plant
+    from hale_sitl.runtime.vehicle_link import attach_gcs
     from hale_sitl.sensors.models import SensorConfig
 
     if args.ready_file:
@@ -566,14 +485,6 @@ def run_plant(args) -> int:
     except OSError:
         pass
     return code
-
-
-def _controls16(controls7):
-    import numpy as np
-
-    out = np.zeros(16)
-    out[: len(controls7)] = controls7
-    return out
 
 
 def main(argv=None) -> int:

@@ -45,11 +45,13 @@ def fly(gains, log_dir, *extra, timeout_s=240.0):
 
 def test_autopilot_imports_nothing_of_the_plant():
     """Flight software: the model, the plant, the analyses and the sensor models stay out."""
-    code = ("import sys, autopilot.main, autopilot.estimator; "
+    code = ("import sys, autopilot.main as m, autopilot.estimator; "
+            "m.check_args(m.build_parser().parse_args(['--gains', 'x', '--no-gcs'])); "
             "print(sorted(m for m in sys.modules if m.startswith(('hale_sitl', 'numba', 'scipy', 'control'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     loaded = eval(out)
-    forbidden = [m for m in loaded if not (m in ("hale_sitl", "hale_sitl.chunked") or m.startswith("hale_sitl.mavlink")
+    forbidden = [m for m in loaded if not (m in ("hale_sitl", "hale_sitl.chunked", "hale_sitl.inputs")
+                                            or m.startswith("hale_sitl.mavlink")
                                             or m in ("hale_sitl.sensors", "hale_sitl.sensors.samples"))]
     assert forbidden == [], forbidden
     assert "hale_sitl.mavlink.vehicle" in loaded  # the test can see what is imported

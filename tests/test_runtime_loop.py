@@ -11,7 +11,7 @@ import pytest  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
-from hale_sitl.cli_plant import attach_gcs  # noqa: E402
+from hale_sitl.runtime.vehicle_link import attach_gcs  # noqa: E402
 from hale_sitl.model.model import FlexibleAircraft  # noqa: E402
 from hale_sitl.runtime.loop import LinkLostError, RunLoop  # noqa: E402
 from hale_sitl.runtime.plant import PlantConfig, make_plant  # noqa: E402
