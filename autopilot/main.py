@@ -93,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def check_args(args) -> str | None:
     """The first problem with the flags (one line), or None; creates nothing."""
-    from hale_sitl.inputs import link_problem, writable_folder_problem
+    from hale_sitl.inputs import link_problem, signing_problem, writable_folder_problem
 
     for opt, value, lo in (("--duration", args.duration, 0.0), ("--connect-timeout", args.connect_timeout, 0.0),
                            ("--state-rate", args.state_rate, 0.0), ("--airspeed", args.airspeed, 0.0),
@@ -118,23 +118,7 @@ def check_args(args) -> str | None:
         problem = writable_folder_problem("--log-dir", args.log_dir)
         if problem:
             return problem
-    if args.signing_passphrase_file is not None:
-        from hale_sitl.mavlink.signing import key_from_file
-
-        try:
-            key_from_file(args.signing_passphrase_file)
-        except ValueError as e:
-            return str(e)
-        if args.no_gcs:
-            return "--signing-passphrase-file signs the GCS link: drop --no-gcs"
-    if args.hil_signing_passphrase_file is not None:
-        from hale_sitl.mavlink.signing import key_from_file
-
-        try:
-            key_from_file(args.hil_signing_passphrase_file)
-        except ValueError as e:
-            return str(e).replace("--signing-passphrase-file", "--hil-signing-passphrase-file", 1)
-    return None
+    return signing_problem(args.signing_passphrase_file, args.hil_signing_passphrase_file, args.no_gcs)
 
 
 class _GcsEvents(Events):

@@ -103,22 +103,12 @@ def _check_args(args) -> str | None:
         parse_perturb(args.perturb)
     except ValueError as e:
         return str(e)
-    if args.signing_passphrase_file is not None:
-        from .mavlink.signing import key_from_file
+    from .inputs import signing_problem
 
-        try:
-            key_from_file(args.signing_passphrase_file)
-        except ValueError as e:
-            return str(e)
-        if args.no_gcs:
-            return "--signing-passphrase-file signs the autopilot's GCS link: drop --no-gcs"
-    if args.hil_signing_passphrase_file is not None:
-        from .mavlink.signing import key_from_file
-
-        try:
-            key_from_file(args.hil_signing_passphrase_file)
-        except ValueError as e:
-            return str(e).replace("--signing-passphrase-file", "--hil-signing-passphrase-file", 1)
+    problem = signing_problem(args.signing_passphrase_file, args.hil_signing_passphrase_file, args.no_gcs,
+                              "the autopilot's GCS link")
+    if problem:
+        return problem
     if args.gains and not Path(args.gains).is_file():
         return f"--gains {args.gains}: no such file"
     if args.gains:  # its content too: the autopilot would refuse it only after the plant's trim

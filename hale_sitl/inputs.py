@@ -80,4 +80,24 @@ def writable_file_problem(opt: str, path) -> str | None:
     return writable_folder_problem(opt, parent)
 
 
-__all__ = ["link_problem", "writable_file_problem", "writable_folder_problem"]
+def signing_problem(gcs_file, hil_file, no_gcs: bool, gcs_link: str = "the GCS link") -> str | None:
+    """Why the ``--signing-passphrase-file`` / ``--hil-signing-passphrase-file`` flags cannot be used
+    (unreadable or empty passphrase, a GCS key without a GCS link), or None."""
+    from hale_sitl.mavlink.signing import key_from_file
+
+    if gcs_file is not None:
+        try:
+            key_from_file(gcs_file)
+        except ValueError as e:
+            return str(e)
+        if no_gcs:
+            return f"--signing-passphrase-file signs {gcs_link}: drop --no-gcs"
+    if hil_file is not None:
+        try:
+            key_from_file(hil_file)
+        except ValueError as e:
+            return str(e).replace("--signing-passphrase-file", "--hil-signing-passphrase-file", 1)
+    return None
+
+
+__all__ = ["link_problem", "signing_problem", "writable_file_problem", "writable_folder_problem"]
