@@ -44,10 +44,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geo import wrap_pi
+from .geo import STANDARD_GRAVITY_M_S2, wrap_pi
 from .guidance import Lateral, WINGS_LEVEL
 
-G0_M_S2 = 9.80665
+G0_M_S2 = STANDARD_GRAVITY_M_S2
 N_ENGINES = 8  # four pairs; thrust inputs of Eq. (43) are per engine
 THRUST = slice(0, 4)
 AILERON, ELEVATOR, RUDDER = 4, 5, 6

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import math
 
+STANDARD_GRAVITY_M_S2 = 9.80665
+"""g0 (ISO 80000-3; the plant's flat earth has this gravity): the autopilot's one g."""
 WGS84_A_M = 6378137.0
 WGS84_F = 1.0 / 298.257223563
 WGS84_E2 = WGS84_F * (2.0 - WGS84_F)

@@ -42,7 +42,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-G_M_S2 = 9.80665
+from .geo import STANDARD_GRAVITY_M_S2
+
+G_M_S2 = STANDARD_GRAVITY_M_S2
 G_NED = np.array([0.0, 0.0, G_M_S2])
 
 # Error-state layout: the only place these offsets are written.
