@@ -99,6 +99,18 @@ def test_wing_accelerometers_read_the_second_derivative_of_their_point(fa):
     assert np.all(err < 0.03 * swing + 0.02), (err, swing)
 
 
+def test_compiled_wing_sensor_kernel_equals_the_numpy_equations(fa):
+    plant = make_plant(PlantConfig(perturb_velocity={"v": 5.0, "p": 0.05, "w": 1.0}, sensors=SensorConfig(noise=False)),
+                       fa=fa)
+    ws = plant.sensors.wing_set
+    for _ in range(30):
+        plant.step()
+        _xd, V, Vd = plant.kernel.motion(plant.time_s, plant.x, plant.actuators.u, plant.env, fa.tensors)
+        k = plant.sensors.kinematics(plant.time_s, plant.x, V, Vd, plant.g, plant.wind_ned)
+        a, b = ws.true_readings(k, plant.x), ws.true_readings_numpy(k, plant.x)
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-9)
+
+
 def test_strain_gauge_is_the_root_bending_moment_of_the_elastic_message(fa):
     plant = make_plant(PlantConfig(perturb_velocity={"w": 2.0}, sensors=SensorConfig(noise=False)), fa=fa)
     names = plant.sensors.wing_set.names

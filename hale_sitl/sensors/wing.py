@@ -98,10 +98,29 @@ class WingSensorSet:
         self._ieta = rows({"r": L.V_eta_r, "l": L.V_eta_l})
         self._ez = np.ascontiguousarray(self.Ct[:, :, 2]).reshape(self.n, 3)
         self._r0 = (self.Ct[:, :, 0] * x_comp[:, None] + self.Ct[:, :, 1] * y[:, None]).reshape(self.n, 3)
+        c = np.ascontiguousarray
+        self._kernel_args = (c(self._iq), c(self._ixi), c(self._is), c(self._ieta), c(self.U, dtype=float),
+                             c(self.U1, dtype=float), c(self.c_tw, dtype=float), c(self.twist, dtype=float),
+                             c(self.EIU2, dtype=float), c(self._ez), c(self._r0), c(self.Ct),
+                             c(self.accel.astype(np.bool_)))
 
     def true_readings(self, k, x) -> np.ndarray:
         """Noise-free, unfiltered readings (n,) of the state ``x`` with the motion ``k``
-        (:class:`hale_sitl.sensors.models.Kinematics`, which carries V and V_dot)."""
+        (:class:`hale_sitl.sensors.models.Kinematics`, which carries V and V_dot).
+
+        The compiled kernel (:func:`_readings_kernel`, one loop over the channels) when numba is
+        there, else :meth:`true_readings_numpy`: the same equations, the reference in the tests."""
+        if self.n == 0:
+            return np.zeros(0)
+        kern = _compiled_kernel()
+        if kern is None:
+            return self.true_readings_numpy(k, x)
+        f = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+        return kern(f(x), f(k.V), f(k.V_dot), f(k.omega_b), f(k.omega_dot_b), f(k.v_b), f(k.v_dot_b), f(k.g_b),
+                    *self._kernel_args)
+
+    def true_readings_numpy(self, k, x) -> np.ndarray:
+        """:meth:`true_readings` in numpy array operations."""
         if self.n == 0:
             return np.zeros(0)
         x, V, Vd = np.asarray(x, float), np.asarray(k.V, float), np.asarray(k.V_dot, float)
@@ -127,6 +146,72 @@ class WingSensorSet:
         accel = (f * n_b).sum(1)
         strain = (self.EIU2 * q).sum(1)
         return np.where(self.accel, accel, strain)
+
+
+def _readings_kernel(x, V, Vd, om, om_d, v, v_d, g, iq, ixi, i_s, ieta, U, U1, c_tw, twist, EIU2, ez, r0, Ct,
+                     accel):
+    """The readings of :meth:`WingSensorSet.true_readings_numpy`, one explicit loop per channel
+    (compiled by numba: a few microseconds instead of ~50 of array calls)."""
+    n = U.shape[0]
+    out = np.empty(n)
+    # the body origin's specific force f0 = v_dot + w x v - g, and M = W_dot + w w^T - |w|^2 I
+    f0 = np.empty(3)
+    f0[0] = v_d[0] + om[1] * v[2] - om[2] * v[1] - g[0]
+    f0[1] = v_d[1] + om[2] * v[0] - om[0] * v[2] - g[1]
+    f0[2] = v_d[2] + om[0] * v[1] - om[1] * v[0] - g[2]
+    w2 = om[0] * om[0] + om[1] * om[1] + om[2] * om[2]
+    M = np.empty((3, 3))
+    M[0, 0], M[0, 1], M[0, 2] = om[0] * om[0] - w2, -om_d[2] + om[0] * om[1], om_d[1] + om[0] * om[2]
+    M[1, 0], M[1, 1], M[1, 2] = om_d[2] + om[1] * om[0], om[1] * om[1] - w2, -om_d[0] + om[1] * om[2]
+    M[2, 0], M[2, 1], M[2, 2] = -om_d[1] + om[2] * om[0], om_d[0] + om[2] * om[1], om[2] * om[2] - w2
+    for c in range(n):
+        z = zd = zdd = t = slope = strain = 0.0
+        for j in range(U.shape[1]):
+            q = x[iq[c, j]]
+            z += U[c, j] * q
+            zd += U[c, j] * V[i_s[c, j]]
+            zdd += U[c, j] * Vd[i_s[c, j]]
+            slope += U1[c, j] * q
+            strain += EIU2[c, j] * q
+        for j in range(c_tw.shape[1]):
+            xi = x[ixi[c, j]]
+            z += c_tw[c, j] * xi
+            zd += c_tw[c, j] * V[ieta[c, j]]
+            zdd += c_tw[c, j] * Vd[ieta[c, j]]
+            t += twist[c, j] * xi
+        if not accel[c]:
+            out[c] = strain
+            continue
+        r = np.empty(3)
+        for i in range(3):
+            r[i] = r0[c, i] + ez[c, i] * z
+        ca = 1.0 / np.sqrt(1.0 + slope * slope)
+        n0, n1, n2 = np.sin(t) * ca, -slope * ca, np.cos(t) * ca
+        acc = 0.0
+        for i in range(3):
+            # f_i = f0 + (M r)_i + 2 (w x r')_i + r''_i, r' = zd ez, r'' = zdd ez
+            wxe = (om[(i + 1) % 3] * ez[c, (i + 2) % 3] - om[(i + 2) % 3] * ez[c, (i + 1) % 3])
+            f = f0[i] + M[i, 0] * r[0] + M[i, 1] * r[1] + M[i, 2] * r[2] + 2.0 * zd * wxe + zdd * ez[c, i]
+            nb = Ct[c, i, 0] * n0 + Ct[c, i, 1] * n1 + Ct[c, i, 2] * n2
+            acc += f * nb
+        out[c] = acc
+    return out
+
+
+_KERNEL = {}
+"""The compiled kernel, built on first use (numba's on-disk cache makes later processes fast);
+None when numba is missing.  Process-local and only ever set once, so the module global is safe."""
+
+
+def _compiled_kernel():
+    if "k" not in _KERNEL:
+        try:
+            import numba
+
+            _KERNEL["k"] = numba.njit(cache=True)(_readings_kernel)
+        except ImportError:  # numba is a dependency; without it, the numpy path
+            _KERNEL["k"] = None
+    return _KERNEL["k"]
 
 
 def _skew(a) -> np.ndarray:
