@@ -115,9 +115,12 @@ def _check_args(args) -> str | None:
         from autopilot.schedule import GainSchedule, ScheduleError
 
         try:
-            GainSchedule.load(args.gains)
+            schedule = GainSchedule.load(args.gains)
         except (ScheduleError, ValueError) as e:
             return str(e)
+        if args.feedback == "estimated" and schedule.estimator is None:
+            return (f"--gains {args.gains}: has no estimator design, which --feedback estimated (the default) "
+                    f"needs: redesign it (hale-sitl design --speeds ...) or fly --feedback full")
     return None
 
 
@@ -196,7 +199,16 @@ def run_fly(args) -> int:
             if args.hil_signing_passphrase_file:
                 ap_cmd += ["--hil-signing-passphrase-file", str(Path(args.hil_signing_passphrase_file).absolute())]
             autopilot = subprocess.Popen(ap_cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=env)
-        plant.wait()
+        # the plant ends the run; an autopilot that gives up first (bad input, exit 2) ends it too,
+        # instead of the plant waiting its connect timeout for nobody
+        for _ in range(10**9):
+            if plant.poll() is not None:
+                break
+            if autopilot is not None and autopilot.poll() not in (None, 0):
+                plant.send_signal(signal.SIGTERM)
+                plant.wait()
+                break
+            time.sleep(0.05)
     finally:
         if autopilot is not None and autopilot.poll() is None:
             autopilot.send_signal(signal.SIGTERM)

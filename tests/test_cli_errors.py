@@ -85,3 +85,22 @@ def test_autopilot_port_in_use_is_one_line(tmp_path):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and "cannot listen" in lines[0], r.stderr
     assert [p.name for p in tmp_path.iterdir()] == ["g.json"]
+
+
+def test_fly_refuses_a_schedule_without_estimator_before_starting_anything(tmp_path):
+    """The default feedback flies on the estimator designed into the gain schedule; an older file
+    without one is refused at once (not after the plant's trim and a connect timeout)."""
+    import json
+
+    from hale_sitl.analysis.schedule import design_schedule
+    from hale_sitl.model.model import FlexibleAircraft
+
+    doc = design_schedule(FlexibleAircraft.from_file(), [50.0], 18000.0, estimator_dt_s=None)
+    assert "estimator" not in doc
+    (tmp_path / "old.json").write_text(json.dumps(doc))
+    r = subprocess.run(SITL + ["fly", "--gains", "old.json", "--duration", "1", "--no-gcs"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=60,
+                       env=dict(os.environ, PYTHONPATH=os.getcwd()))
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and "no estimator design" in lines[0], r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.json"]
