@@ -129,7 +129,7 @@ def _autopilot_command(sc: Scenario, hil_url: str, port: int, gains: str | None,
     return [c.replace("{hil_url}", hil_url).replace("{port}", str(port)) for c in ap.command]
 
 
-def replay_scenario(sc: Scenario | str, out_dir, gains: str | None = None, progress=None) -> dict:
+def replay_scenario(sc: Scenario | str, out_dir, gains: str | None = None) -> dict:
     """Fly one scenario in lockstep; returns (and writes) its summary."""
     from hale_sitl.mavlink.hil import HilLink, bound_url
     from hale_sitl.mavlink.link_faults import FaultyTransport
@@ -167,7 +167,9 @@ def replay_scenario(sc: Scenario | str, out_dir, gains: str | None = None, progr
     plant.output_filter = dlog
     epoch = 0.0  # tlogs stamped with simulation time (deterministic files)
     tlog = TlogWriter(log_dir / "plant-hil.tlog", epoch_s=epoch)
-    url = "tcpin:127.0.0.1:0" if sc.autopilot.kind == "external" and sc.autopilot.hil == "tcp" else "udpin:127.0.0.1:0"
+    ext = sc.autopilot.kind == "external"
+    hil_port = sc.autopilot.hil_port if ext else 0
+    url = f"{'tcpin' if ext and sc.autopilot.hil == 'tcp' else 'udpin'}:127.0.0.1:{hil_port}"
     inner = open_link(url, tlog=tlog)
     lf = link_faults(sc)
     transport = FaultyTransport(inner, lf, plant.dt, plant.trim_command) if lf is not None else inner

@@ -137,7 +137,7 @@ class _Table:
     def done(self) -> None:
         extra = sorted(set(self.data) - self.used)
         if extra:
-            self.fail(extra[0], "unknown key" + (f" (known: {', '.join(sorted(self.used))})" if self.used else ""))
+            self.fail(extra[0], "unknown key (the keys are in docs/scenarios.md)")
 
 
 # ------------------------------------------------------------------ the dataclasses
@@ -223,6 +223,8 @@ class AutopilotSpec:
     command: tuple = ()
     hil: str = "udp"
     """External: the HIL transport the plant serves, ``udp`` (udpin) or ``tcp`` (tcpin, PX4's default)."""
+    hil_port: int = 0
+    """External: the plant's HIL port on 127.0.0.1 (0: any free port, passed as {port} / {hil_url}; PX4: 4560)."""
 
 
 @dataclass(frozen=True)
@@ -460,7 +462,8 @@ def parse_scenario(data: dict, file: str = "<scenario>") -> Scenario:
             ap.fail("command", "must be a non-empty list of strings (the program and its arguments; "
                                "{hil_url} and {port} are replaced)")
         hil = ap.string("hil", "udp", choices=("udp", "tcp"))
-        autopilot = AutopilotSpec("external", command=tuple(cmd), hil=hil)
+        hil_port = ap.integer("hil_port", 0, lo=0, hi=65535)
+        autopilot = AutopilotSpec("external", command=tuple(cmd), hil=hil, hil_port=hil_port)
     ap.done()
 
     setpoints = []
