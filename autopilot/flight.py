@@ -104,11 +104,15 @@ class FlightManager:
         self.mode_changes = 0
         self.reset_requested = False
         """Set when a mode change needs the controller's references re-anchored."""
+        self._mission_before_home: list | None = None
 
     # ------------------------------------------------------------ helpers
     def set_home(self, lat_deg: float, lon_deg: float, alt_m: float) -> None:
         self.home = (lat_deg, lon_deg, alt_m)
         self.frame = LocalFrame(lat_deg, lon_deg, alt_m)
+        if self._mission_before_home is not None:  # uploaded before the vehicle knew where it was
+            items, self._mission_before_home = self._mission_before_home, None
+            self.mission_changed(M.MAV_MISSION_TYPE_MISSION, items)
 
     def _pos(self):
         m = self.meas
@@ -257,14 +261,16 @@ class FlightManager:
         if mission_type != M.MAV_MISSION_TYPE_MISSION:
             return
         self.mission = []
+        if self.frame is None:  # no home yet: the items wait for it (a GCS may upload before the first fix)
+            self._mission_before_home = list(items)
+            self.events.say(f"Mission: {len(items)} items received, waiting for home")
+            return
         for it in items:
             if it.command not in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_UNLIM,
                                   M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_DO_CHANGE_SPEED):
                 self.events.say(f"Mission item {it.seq}: command {it.command} ignored", M.MAV_SEVERITY_WARNING)
                 continue
             lat, lon = it.x * 1e-7, it.y * 1e-7
-            if self.frame is None:
-                continue
             n, e = self._to_ne(lat, lon) if it.command != M.MAV_CMD_DO_CHANGE_SPEED else (0.0, 0.0)
             if it.seq == 0 and it.command == M.MAV_CMD_NAV_WAYPOINT and (
                     math.hypot(n, e) < HOME_PLACEHOLDER_M or (it.x == 0 and it.y == 0)):

@@ -87,6 +87,7 @@ def short_version(path: Path, out_dir: Path, **changes) -> Path:
     crit = doc.setdefault("criteria", {})
     if crit.get("expect", "pass") == "pass":
         crit.pop("recovery_time_max_s", None)
+        crit.pop("waypoint_miss_max_m", None)  # a mission takes minutes
     for k, v in changes.items():
         doc[k] = v
     p = out_dir / path.name
@@ -225,3 +226,22 @@ def test_setpoints_over_the_gcs_link_take_effect_deterministically(tmp_path):
     climbed = alt[-1] - alt[t <= 1.0][-1]
     rate = alt[-1] - alt[t >= t[-1] - 1.0][0]  # over the last second [m/s]
     assert climbed > 1.0 and 0.2 < rate < 1.5 * 1.2  # climbing, within the 1.5 m/s limit (+ its small overshoot)
+
+
+def test_a_mission_is_uploaded_and_flown_in_auto(tmp_path):
+    """[[waypoint]]s go up with the mission protocol before the flight; in AUTO the bundled autopilot
+    flies to them: the track passes within the waypoint radius (200 m) of a point 2.5 km ahead and
+    500 m to the east, which it would miss by 500 m flying straight on."""
+    doc = {"name": "mission", "duration_s": 60.0, "seed": 3,
+           "flight": {"speed_m_s": 50.0, "altitude_m": 18000.0},
+           "autopilot": {"kind": "bundled", "feedback": "full", "mode": "AUTO"},
+           "waypoint": [{"north_m": 2500.0, "east_m": 500.0, "altitude_m": 18000.0}],
+           "criteria": {"waypoint_miss_max_m": 200.0, "bank_max_deg": 16.0}}
+    p = tmp_path / "mission.toml"
+    p.write_text(dump_toml(doc))
+    from hale_sitl.scenario.replay import replay_many
+
+    s = replay_many([p], tmp_path / "out")[0]
+    assert s["outcome"] == "completed", s.get("detail")
+    miss = s["measured"]["waypoint_miss_max_m"]
+    assert miss < 200.0 and s["passed"], (miss, s)

@@ -181,7 +181,7 @@ def replay_scenario(sc: Scenario | str, out_dir, gains: str | None = None) -> di
     port = int(bound.rsplit(":", 1)[1])
     ap_url = f"udpout:127.0.0.1:{port}" if url.startswith("udpin") else f"tcp:127.0.0.1:{port}"
     gcs = None
-    if sc.setpoints:  # the replay is the ground station that sends them
+    if sc.setpoints or sc.waypoints:  # the replay is the ground station that sends them
         gcs = open_link("udpin:127.0.0.1:0", system_id=255, component_id=190)
         gcs_port = int(bound_url(gcs, "udpin:").rsplit(":", 1)[1])
     cmd = _autopilot_command(sc, ap_url, port, gains, log_dir,
@@ -273,6 +273,34 @@ def _setpoint_message(sp):
     return M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, parse_mode(sp.mode), 0, 0, 0, 0, 0)
 
 
+def _upload_mission(gcs, plant, waypoints, timeout_s: float) -> None:
+    """The mission protocol as a ground station runs it: MISSION_COUNT, then a MISSION_ITEM_INT
+    (NAV_WAYPOINT, MAV_FRAME_GLOBAL, altitude MSL) for every MISSION_REQUEST_INT, until MISSION_ACK.
+    Item 0 is home (the start point), as ArduPilot and MAVProxy number missions."""
+    from pymavlink.dialects.v20 import common as M
+
+    from ..mavlink.codec import deg_e7
+
+    o = plant.origin
+    items = [(0.0, 0.0, o.alt_m)] + [(float(n), float(e), float(h)) for n, e, h in waypoints]
+    latlon = [(*o.to_geodetic(n, e, 0.0)[:2], h) for n, e, h in items]
+    gcs.send(M.MAVLink_mission_count_message(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION))
+    end = time.monotonic() + timeout_s * (1 + len(items))
+    while time.monotonic() < end:
+        for m in gcs.recv(0.02):
+            kind = m.get_type()
+            if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and m.seq < len(items):
+                lat, lon, h = latlon[m.seq]
+                gcs.send(M.MAVLink_mission_item_int_message(
+                    1, 1, m.seq, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
+                    deg_e7(lat), deg_e7(lon), h, M.MAV_MISSION_TYPE_MISSION))
+            elif kind == "MISSION_ACK":
+                if m.type != M.MAV_MISSION_ACCEPTED:
+                    raise SetpointError(f"mission upload refused: MISSION_ACK type {m.type}")
+                return
+    raise SetpointError(f"mission upload of {len(items)} items: no MISSION_ACK within the timeout")
+
+
 def _run_with_setpoints(sc: Scenario, plant, loop, gcs, proc, ack_timeout_s: float = 5.0) -> None:
     """The lockstep loop in segments: at each setpoint's time the plant holds (the
     autopilot has answered the last HIL_SENSOR and waits for the next), the
@@ -286,6 +314,8 @@ def _run_with_setpoints(sc: Scenario, plant, loop, gcs, proc, ack_timeout_s: flo
         if proc.poll() is not None or time.monotonic() > deadline:
             raise SetpointError("the autopilot never appeared on its GCS link")
         gcs.recv(0.05)
+    if sc.waypoints:  # before the first sensor period: the same mission at the same time every run
+        _upload_mission(gcs, plant, sc.waypoints, ack_timeout_s)
     for sp in sc.setpoints:
         steps = int(round(sp.at_s / plant.dt)) - plant.step_index
         if steps > 0:
@@ -369,6 +399,9 @@ def measure(sc: Scenario, fa, truth: dict, wind: dict) -> dict:
     else:
         rec = float(t[idx[-1] + 1] - t_on)
     m["recovery_time_max_s"] = rec
+    xy = np.asarray(truth["x"])[:, :2]  # X, Y of Eq. (29): north, east from the start point
+    m["waypoint_miss_max_m"] = max((float(np.min(np.hypot(xy[:, 0] - n, xy[:, 1] - e))) for n, e, _h in sc.waypoints),
+                                   default=0.0)
     m["last_disturbance_s"] = t_on
     i_peak = int(np.argmax(np.max(np.abs(s["root_moment"]), axis=1)))
     m["root_bending_moment_peak_time_s"] = float(t[i_peak])

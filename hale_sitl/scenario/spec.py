@@ -34,6 +34,7 @@ CRITERIA = {
     "altitude_deviation_max_m": ("m", "max |altitude - initial altitude|"),
     "airspeed_deviation_max_m_s": ("m/s", "max |true airspeed - trim airspeed|"),
     "recovery_time_max_s": ("s", "time from the end of the last disturbance to the last exit from the recovery band"),
+    "waypoint_miss_max_m": ("m", "largest of the closest horizontal approaches to each [[waypoint]] (0 without)"),
 }
 RECOVERY_BAND_DEFAULTS = {"bank_deg": 2.0, "airspeed_m_s": 1.0, "tip_twist_rate_deg_s": 2.0}
 
@@ -260,6 +261,9 @@ class Scenario:
     autopilot: AutopilotSpec
     criteria: Criteria
     setpoints: tuple = ()
+    waypoints: tuple = ()
+    """Mission for the bundled autopilot: (north_m, east_m, altitude_m MSL) from the start point, uploaded
+    over its GCS link with the MAVLink mission protocol before the flight (fly it with mode = "AUTO")."""
 
     @property
     def last_disturbance_s(self) -> float:
@@ -489,6 +493,18 @@ def parse_scenario(data: dict, file: str = "<scenario>") -> Scenario:
         top.fail("setpoint", "setpoints are sent to the bundled autopilot's GCS link (autopilot.kind = \"bundled\")")
     setpoints.sort(key=lambda p: p.at_s)
 
+    waypoints = []
+    for wp in top.tables("waypoint"):
+        n = wp.number("north_m", lo=-1e6, hi=1e6)
+        e = wp.number("east_m", lo=-1e6, hi=1e6)
+        h = wp.number("altitude_m", lo=-4000.0, hi=79000.0)
+        if n is None or e is None or h is None:
+            wp.fail("north_m", "a waypoint needs north_m, east_m and altitude_m (MSL)")
+        wp.done()
+        waypoints.append((n, e, h))
+    if waypoints and autopilot.kind != "bundled":
+        top.fail("waypoint", "a mission is uploaded to the bundled autopilot's GCS link (autopilot.kind = \"bundled\")")
+
     cr = top.table("criteria")
     bounds = {}
     for k in list(cr.data):
@@ -511,7 +527,8 @@ def parse_scenario(data: dict, file: str = "<scenario>") -> Scenario:
                     heading_deg=heading, sensor_noise=noise, initial=initial, wind_ned_m_s=wind, shear=shear,
                     gusts=tuple(gusts), turbulence=turb, actuator_faults=tuple(afaults),
                     sensor_faults=tuple(sfaults), link=link, autopilot=autopilot,
-                    criteria=Criteria(bounds, band, expect), setpoints=tuple(setpoints))
+                    criteria=Criteria(bounds, band, expect), setpoints=tuple(setpoints),
+                    waypoints=tuple(waypoints))
 
 
 def load_scenario(path) -> Scenario:
