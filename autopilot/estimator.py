@@ -28,6 +28,7 @@ navigation, the rest from the aircraft filter.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -46,6 +47,25 @@ MAG_EVERY = 25
 over-confident, the magnetometer's bias being unmodelled)."""
 N_RIGID_MEAS = 9
 """phi, theta, gyro (3), accel (3), airspeed: the first measurements of the filter (estimator design)."""
+
+
+@dataclass(frozen=True)
+class EstimatedState:
+    """The autopilot's belief about its state, in the attribute names the MAVLink encoders read
+    (ATTITUDE, GLOBAL_POSITION_INT, VFR_HUD, ... of hale_sitl.mavlink.vehicle, which take any record
+    with these fields): flight software builds its own, it never sees the plant's truth record."""
+
+    time_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    vel_ned_m_s: np.ndarray
+    quat_wxyz: np.ndarray
+    omega_b_rad_s: np.ndarray
+    accel_b_m_s2: np.ndarray
+    airspeed_true_m_s: float
+    airspeed_indicated_m_s: float
+    euler_rad: np.ndarray
 
 
 class Estimator:
@@ -185,12 +205,10 @@ class Estimator:
     # ------------------------------------------------------------------
     def state_record(self, imu):
         """A HIL_STATE_QUATERNION-like record of the estimate, for the ground station's telemetry."""
-        from hale_sitl.sensors.samples import StateTruth
-
         nav = self.nav
         lat, lon, alt = self.frame.to_geodetic(*nav.pos_ned_m)
         rho = float(imu.abs_pressure_pa) / (R_AIR * (float(imu.temperature_c) + 273.15))
-        return StateTruth(time_s=self.time_s, lat_deg=lat, lon_deg=lon, alt_m=alt, vel_ned_m_s=nav.vel_ned_m_s.copy(),
+        return EstimatedState(time_s=self.time_s, lat_deg=lat, lon_deg=lon, alt_m=alt, vel_ned_m_s=nav.vel_ned_m_s.copy(),
                           quat_wxyz=nav.quat_wxyz.copy(), omega_b_rad_s=nav.omega_b_rad_s.copy(),
                           accel_b_m_s2=np.asarray(imu.accel_b_m_s2, float).copy(),
                           airspeed_true_m_s=self.airspeed_m_s,

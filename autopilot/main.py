@@ -183,6 +183,7 @@ class Autopilot:
         self.meas = None
         self.frame_state = None
         self.frame_elastic = None
+        self._estimated = None  # (imu, z) of the latest estimate, for snapshot()
         self.imu = None
         self.controls = np.zeros(7)
         self.failsafe = False
@@ -290,9 +291,12 @@ class Autopilot:
     def snapshot(self):
         from hale_sitl.mavlink.vehicle import NavOutput, VehicleSnapshot
 
-        if self.frame_state is None:
+        state, el = self.frame_state, self.frame_elastic
+        if self._estimated is not None:  # built here, at the GCS's rate, not every sensor period
+            imu, z = self._estimated
+            state, el = self.estimator.state_record(imu), _estimated_tips(self.schedule, z)
+        if state is None:
             return None
-        el = self.frame_elastic
         named = ()
         if el is not None:
             named = tuple(zip(NAMED_VALUES, (el.tip_deflection_r_m, el.tip_deflection_l_m,
@@ -309,7 +313,7 @@ class Autopilot:
         seq = fl.mission[fl.mission_index].seq if fl.mission and fl.mission_index < len(fl.mission) else None
         controls = np.zeros(16)
         controls[:7] = self.controls
-        return VehicleSnapshot(truth=self.frame_state, controls=controls, armed=fl.armed, custom_mode=fl.mode,
+        return VehicleSnapshot(truth=state, controls=controls, armed=fl.armed, custom_mode=fl.mode,
                                system_status=M.MAV_STATE_CRITICAL if self.failsafe else None,
                                imu=self.imu, nav=nav, mission_seq=seq, named_values=named, prearm_ok=self.started)
 
@@ -338,7 +342,12 @@ class Autopilot:
                                 M.MAV_SEVERITY_WARNING)
                 self.set_feedback("estimated")
         use_est = est_m is not None and (self.feedback == "estimated" or fr.state is None)
-        state = est.state_record(fr.imu) if use_est else fr.state
+        if not use_est:
+            state = fr.state
+        elif self.flight.frame is None or not self.started:
+            state = est.state_record(fr.imu)  # home and the first airspeed come from it
+        else:
+            state = _DEFERRED  # the GCS's record of the estimate is built when a snapshot asks for it
         if state is None:  # before the first HIL_STATE_QUATERNION (or GPS fix): hold the trim
             v = self.args.airspeed or float(np.median(self.schedule.speeds_m_s))
             self.controls = self.controller.trim_controls(v)
@@ -346,8 +355,9 @@ class Autopilot:
                 est.applied(self.controls * self.controller.scale, v)
             self.hil.send_controls(fr.time_usec, self.controls, armed=self.flight.armed)
             return
-        self.frame_state = state
-        self.frame_elastic = _estimated_tips(self.schedule, est_m.z) if use_est else fr.elastic
+        self._estimated = (fr.imu, est_m.z) if use_est else None
+        self.frame_state = None if use_est else state
+        self.frame_elastic = None if use_est else fr.elastic
         if self.flight.frame is None:
             self.flight.set_home(state.lat_deg, state.lon_deg, state.alt_m)
             if self.services is not None:
@@ -485,6 +495,10 @@ class Autopilot:
             self.services.transport.close()
         for t in self.tlogs:
             t.close()
+
+
+_DEFERRED = object()
+"""Stands for the estimate's state record in step(), which builds it only when needed."""
 
 
 def _estimated_tips(schedule, z):

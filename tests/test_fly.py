@@ -110,6 +110,14 @@ def test_paper_sideslip_recovers_on_sensors_alone(gains, tmp_path):
     log = read_autopilot_log(tmp_path)
     assert "nu_acc_tip_le_r" in log and "wind_n_m_s" in log
     assert np.all(np.isfinite(log["nu_acc_tip_le_r"])) and log["sensors_in_use"][-1] == 19
+    # the report tool compares that estimate with the truth log (modal coordinates from M(q)^-1 p)
+    rep = subprocess.run([sys.executable, os.path.join(os.path.dirname(__file__), "..", "tools",
+                                                       "estimation_report.py"), str(tmp_path), "--json", "--no-plots"],
+                         capture_output=True, text=True, timeout=120)
+    assert rep.returncode == 0, rep.stderr
+    states = json.loads(rep.stdout)["states"]
+    assert states["q_r1"]["rms"] < 0.02  # metres of modal bending (its trim value is 1.6 m)
+    assert states["phi"]["rms"] < math.radians(0.5) and states["xi_r1"]["rms"] < math.radians(0.2)
 
 
 def test_small_sideslip_follows_the_linear_closed_loop_of_respond(gains, tmp_path):

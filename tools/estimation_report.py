@@ -29,7 +29,6 @@ if str(ROOT) not in sys.path:
 
 def truth_z(log_dir: Path, names, aircraft=None):
     """(t, z rows) of the truth in the order ``names`` (the gain schedule's measured variables)."""
-    from hale_sitl.model.layout import StateLayout  # noqa: F401 (the model's layout names the columns)
     from hale_sitl.model.model import FlexibleAircraft
     from hale_sitl.runtime.recorder import read_truth
 
@@ -66,7 +65,7 @@ def report(log_dir, *, wind_ned=(0.0, 0.0, 0.0), settle_s: float = 20.0, aircraf
         raise SystemExit(f"{log_dir}: the autopilot flew on truth feedback (no estimator columns in its log)")
     t_ap = ap["t"]
     z_est = np.column_stack([ap[f"z_{n}"] for n in names])
-    t_tr, z_tr, tr = truth_z(log_dir, names, aircraft)
+    t_tr, z_tr, _tr = truth_z(log_dir, names, aircraft)
     # the truth row of each autopilot sample: same simulation time (the physics step divides the sensor period)
     k = np.clip(np.searchsorted(t_tr, t_ap - 1e-9), 0, len(t_tr) - 1)
     zt = z_tr[k]
@@ -89,18 +88,14 @@ def report(log_dir, *, wind_ned=(0.0, 0.0, 0.0), settle_s: float = 20.0, aircraf
         e = err[late, ix[n]]
         out["states"][n] = {"rms": float(np.sqrt(np.mean(e * e))), "max": float(np.max(np.abs(e))),
                             "truth_std": float(np.std(zt[late, ix[n]]))}
-    dt = tr["tip_deflection_m"][k]
-    tw = tr["tip_twist_rad"][k]
-    from autopilot.schedule import GainSchedule  # noqa: F401 (for the tip shapes we use the truth's model)
-
     out["innovations"] = {c[3:]: {"mean": float(np.mean(ap[c][late])), "std": float(np.std(ap[c][late]))}
                           for c in cols if c.startswith("nu_")}
     if plots:
-        _plots(log_dir / "estimation", t_ap, z_est, zt, names, dt, tw)
+        _plots(log_dir / "estimation", t_ap, z_est, zt, names)
     return out
 
 
-def _plots(folder: Path, t, z_est, z_true, names, tip_def, tip_tw) -> None:
+def _plots(folder: Path, t, z_est, z_true, names) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -239,6 +239,8 @@ def design_estimator(fa: FlexibleAircraft, design, dt_s: float, noise: Estimator
     A_d[n:, n:] = np.diag(1.0 - a)
     B_d[n:] = a[:, None] * (Hw @ B_m + Dw)
     M = np.vstack([np.eye(n), a[:, None] * Hw])  # the model's noise reaches the filters through H
+    # the filters' noise is the model's seen through H (rank n); a whisper on their diagonal keeps Q_d
+    # positive definite for the Riccati solvers
     Q_d = M @ Q_m @ M.T + 1e-12 * np.diag(np.r_[np.zeros(n), wing.white_sigma ** 2 + 1e-30])
     C = np.zeros((nr + nw, N))
     D = np.zeros((nr + nw, B_e.shape[1]))
@@ -273,7 +275,8 @@ def observability(e: EstimatorDesign) -> list[dict]:
     (each state divided by its maximum deviation, largest component 1): how many noise sigmas one
     sample of the sensors moves when the mode has its largest acceptable amplitude -- 0 means
     unobservable.  ``best_sensor``: the measurement that sees it most.  ``dominant``: the state
-    with the largest scaled component.
+    with the largest scaled component.  Roots equal to 1e-6 (a complex pair, or the same mode of
+    the two half-wings) are listed once.
     """
     n = e.n_model
     A = e.A_c[:n, :n]

@@ -259,28 +259,28 @@ def find_flutter(problem: FlutterProblem, v_start: float = 10.0, coarse_step: fl
                                f"{V:.1f} m/s (flutter speed at or below it)", n_eval, first_rigid, rejected)
         if prev is not None and prev.g <= 0.0 < ev.g:
             lo, hi = prev, ev
-            while hi.speed_m_s - lo.speed_m_s > tol:
-                mid = 0.5 * (lo.speed_m_s + hi.speed_m_s)
-                em = problem.evaluate(mid, lo.trim)
-                n_eval += 1
+
+            def halve(lo, hi):
+                """One bisection step of the bracket; None if the midpoint does not trim."""
+                em = problem.evaluate(0.5 * (lo.speed_m_s + hi.speed_m_s), lo.trim)
                 if not em.ok:
+                    return None
+                return (lo, em) if em.g > 0.0 else (em, hi)
+
+            while hi.speed_m_s - lo.speed_m_s > tol:
+                n_eval += 1
+                step = halve(lo, hi)
+                if step is None:
                     break
-                if em.g > 0.0:
-                    hi = em
-                else:
-                    lo = em
+                lo, hi = step
             res = _crossing(problem, lo, hi)
             while res is None and hi.speed_m_s - lo.speed_m_s > MIN_BRACKET_M_S:
                 # no continuation found across a wide bracket (tol above the step the roots allow): narrow it
-                mid = 0.5 * (lo.speed_m_s + hi.speed_m_s)
-                em = problem.evaluate(mid, lo.trim)
                 n_eval += 1
-                if not em.ok:
+                step = halve(lo, hi)
+                if step is None:
                     break
-                if em.g > 0.0:
-                    hi = em
-                else:
-                    lo = em
+                lo, hi = step
                 res = _crossing(problem, lo, hi)
             if res is None:
                 rejected.append(hi.speed_m_s)
