@@ -88,7 +88,27 @@ def test_the_cut_short_datagram_is_counted():
     counters = LinkCounters()
     FrameParser(counters).feed(b"\xfe" * 65000)
     assert counters.scan_limited == 1
-    assert counters.dropped_bad_crc + counters.dropped_malformed <= framing.MAX_BAD_CANDIDATES + 1
+    assert counters.dropped_bad_crc + counters.dropped_malformed <= framing.MAX_BAD_CANDIDATES_DATAGRAM + 1
+
+
+def test_the_datagram_budget_of_bad_start_bytes_is_exact_and_a_stream_has_more():
+    """A datagram: a good frame behind MAX_BAD_CANDIDATES_DATAGRAM - 1 lone
+    start bytes is found, behind that many it is dropped with the rest
+    (counted); a TCP chunk resynchronises through up to MAX_BAD_CANDIDATES."""
+    k = framing.MAX_BAD_CANDIDATES_DATAGRAM
+    for lone, found in ((k - 1, True), (k, False)):
+        counters = LinkCounters()
+        got = FrameParser(counters).feed(b"\xfe" * lone + GOOD)
+        assert bool(got) == found and counters.scan_limited == (0 if found else 1), (lone, counters)
+    assert framing.MAX_BAD_CANDIDATES > k
+    # complete frames of an unknown message id: each is one rejected candidate
+    unknown = bytes([0xFD, 1, 0, 0, 0, 1, 1, 0xFF, 0xFF, 0xFF, 0, 0, 0])
+    data = unknown * (framing.MAX_BAD_CANDIDATES - 1) + GOOD
+    counters = LinkCounters()
+    got = FrameParser(counters).feed(data, stream=True)
+    assert [m.get_type() for m, _ in got] == ["HIL_ACTUATOR_CONTROLS"] and counters.scan_limited == 0
+    counters = LinkCounters()
+    assert FrameParser(counters).feed(data) == [] and counters.scan_limited == 1  # the same bytes as a datagram
 
 
 def test_a_good_frame_after_garbage_in_the_same_datagram_is_found():
@@ -97,7 +117,7 @@ def test_a_good_frame_after_garbage_in_the_same_datagram_is_found():
     v1 = packet(M.MAVLink_heartbeat_message(M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_PX4, 0, 0, 4, 3), v1=True)
     cases = [
         truncated + GOOD,                                   # a truncated frame hides nothing
-        b"\xfe" * 10 + b"\xfd" * 10 + GOOD,                 # a few lone start bytes
+        b"\xfe" * 3 + b"\xfd" * 4 + GOOD,                   # a few lone start bytes (under the datagram budget)
         no_magic(rng.integers(0, 256, 60000, dtype=np.uint8).tobytes()) + GOOD,  # 60 kB of garbage
         v1[:-1] + b"\x00" + v1 + GOOD,                      # a bad-CRC v1 frame, a good v1, a good v2
     ]

@@ -18,7 +18,7 @@ import pytest  # noqa: E402
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from hale_sitl.mavlink import HilLink  # noqa: E402
-from hale_sitl.mavlink.transport import MAX_UDP_PEERS, open_link  # noqa: E402
+from hale_sitl.mavlink.transport import LANES, MAX_UDP_PEERS, open_link  # noqa: E402
 from hale_sitl.runtime.loop import RunLoop  # noqa: E402
 from hale_sitl.runtime.plant import PlantConfig, make_plant  # noqa: E402
 from hale_sitl.sensors.models import SensorConfig  # noqa: E402
@@ -177,3 +177,104 @@ def test_twenty_extra_heartbeat_senders_do_not_push_the_autopilot_out(tmp_path):
     assert hil.autopilot_peer in peers and len(peers) <= MAX_UDP_PEERS
     assert hil.transport.pinned_peers == [hil.autopilot_peer]
     assert hil.stats.foreign_dropped == 0  # heartbeats only: nothing to drop
+
+
+def _reads_during_a_wait(link, wait_s=0.4, n_garbage=1500):
+    """How many waiting socket reads (wake-ups) one ``recv(wait_s)`` makes
+    while another socket sends ``n_garbage`` datagrams of garbage to the link,
+    spread over the wait (reads without a wait, the bounded drain of what is
+    queued, are not wake-ups)."""
+    calls = []
+    read = link._read
+
+    def counted(wait):
+        if wait > 0:
+            calls.append(wait)
+        return read(wait)
+
+    link._read = counted
+    junk = senders(link, 1)[0]
+    stop = [False]
+
+    def spray():
+        for i in range(n_garbage):
+            if stop[0]:
+                break
+            junk.sendto(b"\x00\x01garbage" * 8, link.local_address)
+            if i % 50 == 0:
+                time.sleep(wait_s / (n_garbage / 50) * 0.8)
+
+    import threading
+
+    thread = threading.Thread(target=spray)
+    dropped_before = link.counters.dropped
+    thread.start()
+    try:
+        assert link.recv(wait_s) == []  # garbage only: no message
+    finally:
+        stop[0] = True
+        thread.join()
+        junk.close()
+        link._read = read
+    link.recv(0.05)  # the rest of the garbage, read without waiting
+    return len(calls), link.counters.dropped - dropped_before
+
+
+@pytest.mark.skipif(not LANES, reason="lanes need Linux's SO_REUSEPORT")
+def test_garbage_from_others_does_not_wake_a_wait_for_the_pinned_peer():
+    """The autopilot's lane: a flood on the port is read in batches, not one
+    wake-up per datagram (the per-datagram wake-up was the plant's cost of a
+    5,000 datagrams/s flood, issue 12); without a pin, every datagram wakes
+    the wait (the control that shows the count can tell the difference)."""
+    link = open_link("udpin:127.0.0.1:0")
+    autopilot = senders(link, 1)[0]
+    address = autopilot.getsockname()
+    try:
+        unpinned_reads, unpinned_dropped = _reads_during_a_wait(link)
+        link.pin_peer(address)
+        assert link.lanes == [address]
+        pinned_reads, pinned_dropped = _reads_during_a_wait(link)
+        # the pinned peer is still heard, on its lane, as itself
+        autopilot.sendto(heartbeat_packet(1), link.local_address)
+        got = link.recv_from(1.0)
+    finally:
+        autopilot.close()
+        link.close()
+    assert unpinned_reads > 30, unpinned_reads  # woken again and again
+    assert pinned_reads <= 2, pinned_reads  # one wait that times out
+    assert unpinned_dropped > 0 and pinned_dropped > 0  # the garbage was read and counted both times
+    assert [(m.get_type(), peer) for m, peer in got] == [("HEARTBEAT", address)]
+
+
+@pytest.mark.skipif(not LANES, reason="lanes need Linux's SO_REUSEPORT")
+def test_the_port_stays_exclusive_and_others_are_still_heard_beside_a_lane():
+    link = open_link("udpin:127.0.0.1:0")
+    autopilot, station = senders(link, 2)
+    try:
+        link.pin_peer(autopilot.getsockname())
+        # nobody else can bind the port: not a plain socket, not a second link
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:
+            with pytest.raises(OSError):
+                other.bind(link.local_address)
+        with pytest.raises(OSError):
+            open_link(f"udpin:127.0.0.1:{link.local_address[1]}")
+        # a station beside the pinned autopilot is heard on the main socket
+        station.sendto(heartbeat_packet(200), link.local_address)
+        autopilot.sendto(heartbeat_packet(1), link.local_address)
+        got = []
+        deadline = time.monotonic() + 2.0
+        while len(got) < 2 and time.monotonic() < deadline:
+            got += [(m.get_srcSystem(), peer) for m, peer in link.recv_from(0.1)]
+        assert sorted(got) == [(1, autopilot.getsockname()), (200, station.getsockname())]
+        # unpinning closes the lane; what was queued on it is not lost
+        autopilot.sendto(heartbeat_packet(1), link.local_address)
+        time.sleep(0.05)
+        link.unpin_peer(autopilot.getsockname())
+        assert link.lanes == []
+        assert [m.get_srcSystem() for m in link.recv(0.5)] == [1]
+        autopilot.sendto(heartbeat_packet(1), link.local_address)  # and later ones come on the main socket
+        assert [m.get_srcSystem() for m in link.recv(0.5)] == [1]
+    finally:
+        autopilot.close()
+        station.close()
+        link.close()

@@ -7,7 +7,8 @@ partial frame (``stream=True``).  Every frame is checked before decoding:
 unknown message id, CRC (with the message's CRC_EXTRA) and then pymavlink's
 own decode; nothing raises out of :meth:`FrameParser.feed`, and its cost per
 datagram is bounded (start bytes found with ``bytes.find``, at most
-:data:`MAX_BAD_CANDIDATES` rejected start bytes and
+:data:`MAX_BAD_CANDIDATES` (a stream chunk) or
+:data:`MAX_BAD_CANDIDATES_DATAGRAM` (a datagram) rejected start bytes and
 :data:`MAX_FRAMES_PER_DATAGRAM` frames per datagram).
 """
 
@@ -28,8 +29,16 @@ SIGNATURE_LEN = 13
 MAX_STREAM_BUFFER = 4096
 MAX_BAD_CANDIDATES = 32
 """Rejected start bytes (bad CRC, truncated, malformed, unknown id) after
-which the rest of a datagram / stream chunk is dropped: bounds the cost of
-a datagram full of 0xFE / 0xFD to a few dozen CRC checks."""
+which the rest of a stream chunk is dropped: bounds the cost of a chunk full
+of 0xFE / 0xFD to a few dozen frame checks.  A TCP stream resynchronises
+after a break, so it may meet several bad candidates in a row."""
+MAX_BAD_CANDIDATES_DATAGRAM = 8
+"""The same for one UDP datagram.  A MAVLink sender fills a datagram with
+whole frames back to back (UDP's checksum drops corrupted ones), so a
+datagram whose first eight start bytes lead nowhere is garbage; each
+rejected candidate costs ~3 us of Python, and a flood of start-byte salad at
+32 candidates a datagram cost the plant ~30 us per datagram (issue 12's
+soak), at 8 about 9 us."""
 MAX_FRAMES_PER_DATAGRAM = 64
 """Good frames taken from one datagram (UDP); the rest is dropped."""
 _B_V1, _B_V2 = bytes([0xFE]), bytes([0xFD])
@@ -50,7 +59,7 @@ class LinkCounters:
     """Well-formed frames whose message id is not in the common dialect."""
     send_errors: int = 0
     scan_limited: int = 0
-    """Datagrams / stream chunks cut short at :data:`MAX_BAD_CANDIDATES` or
+    """Datagrams / stream chunks cut short at :data:`MAX_BAD_CANDIDATES(_DATAGRAM)` or
     :data:`MAX_FRAMES_PER_DATAGRAM` (their rest also counts once in
     ``dropped_malformed``)."""
 
@@ -78,7 +87,8 @@ class FrameParser:
 
         The cost is bounded whatever the bytes: start bytes are found with
         ``bytes.find`` (garbage between them costs nothing per byte), and
-        after :data:`MAX_BAD_CANDIDATES` rejected start bytes, or (a
+        after :data:`MAX_BAD_CANDIDATES` (stream) /
+        :data:`MAX_BAD_CANDIDATES_DATAGRAM` rejected start bytes, or (a
         datagram) :data:`MAX_FRAMES_PER_DATAGRAM` good frames, the rest of
         the input is dropped (``counters.scan_limited``).
 
@@ -96,6 +106,7 @@ class FrameParser:
         i, n = 0, len(buf)
         covered = 0  # bytes before this belong to a bad frame already counted
         bad = 0  # rejected start bytes in this call
+        max_bad = MAX_BAD_CANDIDATES if stream else MAX_BAD_CANDIDATES_DATAGRAM
         next_v1, next_v2 = buf.find(_B_V1), buf.find(_B_V2)
         while i < n:
             if 0 <= next_v1 < i:
@@ -108,7 +119,7 @@ class FrameParser:
                     c.dropped_malformed += 1
                 i = j
                 continue
-            if bad >= MAX_BAD_CANDIDATES or (not stream and len(out) >= MAX_FRAMES_PER_DATAGRAM):
+            if bad >= max_bad or (not stream and len(out) >= MAX_FRAMES_PER_DATAGRAM):
                 c.scan_limited += 1
                 if n > covered:
                     c.dropped_malformed += 1

@@ -35,6 +35,7 @@ from __future__ import annotations
 import contextlib
 import select
 import socket
+import sys
 import time
 from collections import OrderedDict
 
@@ -56,6 +57,10 @@ MIN_DRAIN = 64
 """Datagrams / chunks a receive call reads at least when data is queued,
 even with ``timeout_s = 0``."""
 MAX_READ_CALLS = 10**7
+LANES = hasattr(socket, "SO_REUSEPORT") and sys.platform.startswith("linux")
+"""``udpin``: a pinned peer gets its own connected socket on the same port
+(see :class:`UdpServerTransport`); Linux only, where the kernel's choice
+between such sockets is documented (the most specific match wins)."""
 RCVBUF_BYTES = 4 << 20
 """Socket receive buffer asked for (best effort; Linux caps it at
 ``net.core.rmem_max``)."""
@@ -358,6 +363,47 @@ def _big_receive_buffer(sock) -> None:
         pass  # a smaller buffer only means earlier drops under a flood
 
 
+def _bound_udp_socket(host: str, port: int, shared: bool) -> socket.socket:
+    """A non-blocking UDP socket bound to ``host:port`` (port 0: any free one).
+
+    ``shared``: bound with ``SO_REUSEPORT`` so that lanes can join it, after
+    a plain socket has taken the port first: that bind fails exactly as an
+    exclusive one would ("address in use") if anybody holds the port, and it
+    fixes the port a request for port 0 gets.
+    """
+    if shared:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind((host, port))
+            host, port = probe.getsockname()[:2]
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        if shared:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+        _big_receive_buffer(sock)
+        sock.bind((host, port))
+    except OSError:
+        sock.close()
+        raise
+    sock.setblocking(False)
+    return sock
+
+
+def _lane_socket(main: socket.socket, peer) -> socket.socket:
+    """A socket on ``main``'s port connected to ``peer``: the kernel gives it
+    ``peer``'s datagrams (a connected socket is the most specific match)."""
+    lane = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        lane.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+        _big_receive_buffer(lane)
+        lane.bind(main.getsockname())
+        lane.connect(peer)
+    except OSError:
+        lane.close()
+        raise
+    lane.setblocking(False)
+    return lane
+
+
 class _UdpTransport(Transport):
     """What both UDP transports share: one socket."""
 
@@ -380,6 +426,16 @@ class UdpServerTransport(_UdpTransport):
     arrives at a full table the least recently heard is forgotten first.  A
     pinned peer (:meth:`pin_peer`, e.g. the HIL link's autopilot) is never
     forgotten, so a flood of other senders cannot push it out.
+
+    Lanes (Linux).  A pinned peer also gets a *lane*: a second socket bound
+    to the same port (``SO_REUSEPORT``) and connected to the peer, so the
+    kernel hands the peer's datagrams to the lane and everybody else's to
+    the main socket.  A receive waits on the lanes only: what other senders
+    send is read (and counted, parsed, dropped or handled) without a wait,
+    in bounded batches, whenever the link is read, so a garbage flood on the
+    port no longer wakes a lockstep wait once per datagram.  The port stays
+    exclusive: before binding, a plain socket checks that nobody holds it,
+    and a plain bind of a later program fails as before.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 4560, *, max_peers: int = MAX_UDP_PEERS,
@@ -389,13 +445,12 @@ class UdpServerTransport(_UdpTransport):
         if not peer_timeout_s > 0:
             raise ValueError(f"peer_timeout_s must be > 0 s (got {peer_timeout_s})")
         super().__init__(**kwargs)
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        _big_receive_buffer(self._sock)
-        self._sock.bind((host, port))
-        self._sock.setblocking(False)
+        self._sock = _bound_udp_socket(host, port, shared=LANES)
         self.max_peers, self.peer_timeout_s = max_peers, peer_timeout_s
         self._peers: OrderedDict = OrderedDict()  # address -> wall time last heard, oldest first
         self._pinned: set = set()
+        self._lanes: dict = {}  # pinned address -> its connected socket (see the class doc)
+        self._backlog: list = []  # chunks read from a lane as it closed, returned by the next read
         self._parser = FrameParser(self.counters)
 
     def pin_peer(self, peer) -> None:
@@ -406,10 +461,21 @@ class UdpServerTransport(_UdpTransport):
         if peer not in self._peers:
             self._peers[peer] = time.monotonic()
             self._trim(time.monotonic())
+        if LANES and peer not in self._lanes:
+            try:
+                self._lanes[peer] = _lane_socket(self._sock, peer)
+            except OSError:
+                pass  # no lane: the peer's datagrams come on the main socket, as without lanes
 
     def unpin_peer(self, peer) -> None:
         """Let ``peer`` expire / be replaced like any other again."""
         self._pinned.discard(peer)
+        lane = self._lanes.pop(peer, None)
+        if lane is not None:
+            # datagrams already queued on the lane are read before it closes
+            for data, _ in _datagrams(lane, 0.0):
+                self._backlog.append((self._parser, data, False, peer))
+            lane.close()
 
     @property
     def pinned_peers(self) -> list:
@@ -433,7 +499,15 @@ class UdpServerTransport(_UdpTransport):
                     self._forget(addr)
 
     def _read(self, wait_s):
-        chunks = [(self._parser, data, False, addr) for data, addr in _datagrams(self._sock, wait_s)]
+        chunks, self._backlog = self._backlog, []
+        if self._lanes:
+            # only the pinned peers wake a wait; the others are read as they come
+            ready, _, _ = select.select(list(self._lanes.values()), [], [], 0.0 if chunks else wait_s)
+            for peer, lane in self._lanes.items():
+                if lane in ready:
+                    chunks += [(self._parser, data, False, peer) for data, _ in _datagrams(lane, 0.0)]
+            wait_s = 0.0
+        chunks += [(self._parser, data, False, addr) for data, addr in _datagrams(self._sock, wait_s)]
         self._trim(time.monotonic())
         return chunks
 
@@ -457,6 +531,17 @@ class UdpServerTransport(_UdpTransport):
     @property
     def peers(self):
         return list(self._peers)
+
+    @property
+    def lanes(self) -> list:
+        """Pinned peers that have their own socket (see the class doc)."""
+        return list(self._lanes)
+
+    def close(self):
+        for lane in self._lanes.values():
+            lane.close()
+        self._lanes.clear()
+        super().close()
 
 
 class UdpClientTransport(_UdpTransport):
