@@ -78,6 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=math.inf, metavar="S", help="stop after S simulated seconds")
     p.add_argument("--log-decimate", type=int, default=1, metavar="N",
                    help="autopilot log: one row every N sensor periods (1; the LOG_DECIMATE parameter)")
+    p.add_argument("--no-hil-tlog", action="store_true",
+                   help="do not write autopilot-hil.tlog (every frame of the lockstep link, ~250 MB per "
+                        "simulated hour)")
     p.add_argument("--connect-timeout", type=float, default=120.0, metavar="S",
                    help="give up if the plant sends nothing for this long at start [s]")
     p.add_argument("--pace", type=float, default=None, metavar="F",
@@ -174,10 +177,11 @@ class Autopilot:
                                     events=self.events)
         from hale_sitl.mavlink.tlog import TlogWriter
 
-        self.tlogs = [TlogWriter(log_dir / "autopilot-hil.tlog", epoch_s=self.epoch_s)]
+        self.tlogs = [] if args.no_hil_tlog else [TlogWriter(log_dir / "autopilot-hil.tlog", epoch_s=self.epoch_s)]
         elastic_rate = args.state_rate if args.feedback == "full" else None
         state_rate = None if args.feedback == "estimated" else args.state_rate  # no ground truth asked
-        self.hil = HilClient(args.hil, tlog=self.tlogs[0], state_rate_hz=state_rate, elastic_rate_hz=elastic_rate)
+        self.hil = HilClient(args.hil, tlog=self.tlogs[0] if self.tlogs else None, state_rate_hz=state_rate,
+                             elastic_rate_hz=elastic_rate)
         if args.hil_signing_passphrase_file:
             from hale_sitl.mavlink.signing import key_from_file
 

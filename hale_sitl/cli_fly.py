@@ -56,6 +56,9 @@ def add_subcommands(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--truth-rate", type=float, default=None, metavar="HZ",
                    help="the plant's truth-log rows per simulated second (default: every physics step; "
                         "docs/runtime.md gives the size per simulated hour)")
+    p.add_argument("--no-hil-tlog", action="store_true",
+                   help="neither plant-hil.tlog nor autopilot-hil.tlog (every frame of the lockstep link, "
+                        "~250 MB each per simulated hour); with --truth-rate and --log-decimate for runs of days")
     p.add_argument("--gains", metavar="FILE", help="gain schedule (default: designed on the fly and cached)")
     p.add_argument("--feedback", choices=("estimated", "full", "rigid"), default="estimated",
                    help="LQR feedback: estimated (default) flies on the sensors alone and runs the plant with "
@@ -178,6 +181,8 @@ def run_fly(args) -> int:
         plant_cmd += ["--truth-rate", repr(args.truth_rate)]
     if args.lockstep_timeout is not None:
         plant_cmd += ["--lockstep-timeout", repr(args.lockstep_timeout)]
+    if args.no_hil_tlog:
+        plant_cmd.append("--no-hil-tlog")
     if args.feedback == "estimated":  # what flight hardware has: no HIL_STATE_QUATERNION, no ELASTIC
         plant_cmd.append("--no-truth")
     if args.perturb:
@@ -213,6 +218,8 @@ def run_fly(args) -> int:
                       "--airspeed", repr(args.speed)]
             if args.log_decimate != 1:
                 ap_cmd += ["--log-decimate", str(args.log_decimate)]
+            if args.no_hil_tlog:
+                ap_cmd.append("--no-hil-tlog")
             if not args.fast:
                 ap_cmd += ["--pace", repr(args.speed_factor)]
             ap_cmd += ["--no-gcs"] if args.no_gcs else ["--gcs", args.gcs]

@@ -52,6 +52,9 @@ Usage (``python -m hale_sitl.cli_plant plant ...`` runs the same)::
   unsigned, so no one can spoof the autopilot's system id.
 * ``--truth-rate HZ``: truth-log rows per simulated second (default every
   physics step); sizes per simulated hour in docs/runtime.md.
+* ``--no-hil-tlog``: no ``plant-hil.tlog`` (it records every frame of the
+  lockstep link, ~250 MB per simulated hour): with ``--truth-rate`` the way
+  to bound the disk of a run of days.
 * Bad input is refused in one line on stderr, exit 2, before the trim and
   before anything is created on disk: connection strings (parsed, host
   resolved, the ``udpin``/``tcpin`` port tried), ``--log-dir`` and the ready
@@ -139,6 +142,9 @@ def add_subcommands(subparsers) -> argparse.ArgumentParser:
                         "of the autopilot must then be signed")
     p.add_argument("--truth-rate", type=float, default=None, metavar="HZ",
                    help="truth-log rows per simulated second (default: every physics step; docs/runtime.md)")
+    p.add_argument("--no-hil-tlog", action="store_true",
+                   help="do not write plant-hil.tlog (every frame of the lockstep link: ~250 MB per simulated "
+                        "hour); for runs of days. The GCS tlog and the truth log are still written")
     p.set_defaults(func=run_plant)
     one_line_errors(p, "hale-sitl plant")  # no usage block
     return p
@@ -401,8 +407,9 @@ def run_plant(args) -> int:
     try:
         try:
             if args.hil:
-                tlogs["hil"] = TlogWriter(log_dir / HIL_TLOG, epoch_s=wall_start)
-                hil = HilLink(args.hil, tlog=tlogs["hil"], elastic_rate_hz=args.elastic_rate,
+                if not args.no_hil_tlog:
+                    tlogs["hil"] = TlogWriter(log_dir / HIL_TLOG, epoch_s=wall_start)
+                hil = HilLink(args.hil, tlog=tlogs.get("hil"), elastic_rate_hz=args.elastic_rate,
                               autopilot_sysid=args.hil_sysid, truth=not args.no_truth,
                               wing_channels=plant.sensors.wing_set.names)
                 if hil_key is not None:  # everything of the autopilot signed, HEARTBEAT too
