@@ -5,6 +5,7 @@ Reproduces the probe of issue 12, bounded in count and time, 127.0.0.1 only::
 
     python tools/soak.py            # 10 s phases, 5,000 garbage datagrams/s on each port
     python tools/soak.py --short    # 3 s phases, 2,000 datagrams/s (about a minute in all)
+    python tools/soak.py --pairs 3  # first 3 clean / garbage pairs back to back: the median ratio
 
 It starts ``hale-sitl plant --hil udpin:127.0.0.1:0 --gcs udpin:127.0.0.1:0
 --lockstep`` with MAVLink 2 signing on the GCS link, and ``hale-autopilot``
@@ -322,9 +323,13 @@ def run(args) -> dict:
                        "gcs_sent": sum(s.sent for s, p in senders if p == "gcs")})
 
     t_alive = time.monotonic()
-    phase("clean before")
     g = garbage_pool(rng)
     over = oversize_pool(rng)
+    for k in range(args.pairs):  # clean and garbage back to back: a ratio the machine's drifting load spares
+        phase(f"pair {k + 1} clean")
+        phase(f"pair {k + 1} garbage", [(Sender(hil_port, g, R, T, cap, oversize=over), "hil"),
+                                        (Sender(gcs_port, g, R, T, cap, oversize=over), "gcs")])
+    phase("clean before")
     phase("garbage", [(Sender(hil_port, g, R, T, cap, oversize=over), "hil"),
                       (Sender(gcs_port, g, R, T, cap, oversize=over), "gcs")])
     fh, fg = foreign_hil_pool(), foreign_gcs_pool()
@@ -379,7 +384,9 @@ def run(args) -> dict:
     recovery = resumed[0] - t_kill if resumed else None
 
     killed = sigkill_plant(work, env)
+    ratios = [phases[2 * k + 1]["rate"] / phases[2 * k]["rate"] for k in range(args.pairs) if phases[2 * k]["rate"]]
     return {"work": str(work), "phase_s": T, "rate_per_port": R, "phases": phases, "sent": sent,
+            "pair_ratios": [round(r, 3) for r in ratios],
             "plant_exit": code, "crashes": crashes, "false_link_losses": false_losses,
             "silences_reported": len(silences), "autopilot_restart_recovery_s": recovery,
             "summary": summary, "sigkill": killed}
@@ -412,13 +419,18 @@ def table(res: dict) -> str:
         out.append(f"{ph['phase']:22s} {ph['wall_s']:7.1f} {ph['sim_s']:7.1f} {ph['rate']:7.2f} "
                    f"{ph['hil_sent']:11d} {ph['gcs_sent']:11d} {ph['silences']:7d} {ph['plant_cpu']:10.3f} "
                    f"{ph['autopilot_cpu']:7.3f} {ph['soak_cpu_s']:9.2f}")
-    base = res["phases"][0]["rate"] or float("nan")
+    first = next(i for i, ph in enumerate(res["phases"]) if ph["phase"] == "clean before")
+    base = res["phases"][first]["rate"] or float("nan")
     out.append("")
+    if res["pair_ratios"]:
+        r = res["pair_ratios"]
+        out.append(f"garbage / clean rate of each back-to-back pair: {', '.join(f'{x:.0%}' for x in r)}; "
+                   f"median {float(np.median(r)):.0%}")
     out.append("rate relative to clean before: " + ", ".join(
-        f"{ph['phase']} {ph['rate'] / base:.0%}" for ph in res["phases"][1:]))
-    cb = res["phases"][0]["plant_cpu"] or float("nan")
+        f"{ph['phase']} {ph['rate'] / base:.0%}" for ph in res["phases"][first + 1:]))
+    cb = res["phases"][first]["plant_cpu"] or float("nan")
     out.append("plant CPU per simulated second relative to clean before (its own cost, apart from the machine's "
-               "load): " + ", ".join(f"{ph['phase']} {ph['plant_cpu'] / cb:.0%}" for ph in res["phases"][1:]
+               "load): " + ", ".join(f"{ph['phase']} {ph['plant_cpu'] / cb:.0%}" for ph in res["phases"][first + 1:]
                                      if ph['plant_cpu'] == ph['plant_cpu']))
     out.append(f"datagrams sent: HIL port {res['sent']['hil']}, GCS port {res['sent']['gcs']}")
     out.append(f"crashes: {res['crashes']}; false link losses (a 'silent' report or exit 3 while the autopilot "
@@ -443,14 +455,17 @@ def main(argv=None) -> int:
     p.add_argument("--rate", type=float, default=5000.0, help="garbage datagrams per second per port (5000)")
     p.add_argument("--max-flat-out", type=int, default=400_000, help="flat-out phase: at most this many per port")
     p.add_argument("--short", action="store_true", help="3 s phases at 2,000 datagrams/s")
+    p.add_argument("--pairs", type=int, default=0, metavar="N",
+                   help="first N clean / garbage phase pairs back to back; prints each pair's rate ratio and "
+                        "the median (the figure a loaded machine spoils least)")
     p.add_argument("--seed", type=int, default=12)
     p.add_argument("--keep", metavar="DIR", help="work folder (default: a new temporary one)")
     p.add_argument("--json", metavar="FILE", help="also write the figures here")
     args = p.parse_args(argv)
     if args.short:
         args.phase_s, args.rate, args.max_flat_out = 3.0, 2000.0, 100_000
-    if not (0 < args.phase_s <= 120 and 0 < args.rate <= 50_000):
-        p.error("--phase-s must be in (0, 120] and --rate in (0, 50000]")
+    if not (0 < args.phase_s <= 120 and 0 < args.rate <= 50_000 and 0 <= args.pairs <= 20):
+        p.error("--phase-s must be in (0, 120], --rate in (0, 50000] and --pairs in 0 .. 20")
     res = run(args)
     print(table(res))
     if args.json:
