@@ -278,3 +278,49 @@ def test_the_port_stays_exclusive_and_others_are_still_heard_beside_a_lane():
         autopilot.close()
         station.close()
         link.close()
+
+
+def test_a_flood_that_never_lets_the_queue_empty_does_not_hold_back_the_autopilot():
+    """A flat-out flood keeps the socket's queue full; the receive used to read
+    on until its deadline once it had the answer (the lockstep period then
+    took the whole wait: 0 simulated s in a 10 s flat-out phase of the soak).
+    Now it returns once the answer is in hand and a bounded drain is done."""
+    link = open_link("udpin:127.0.0.1:0")
+    autopilot = senders(link, 1)[0]
+    address = autopilot.getsockname()
+    link.pin_peer(address)
+    stop = [False]
+
+    def flat_out():
+        junk = senders(link, 1)[0]
+        try:
+            while not stop[0]:
+                try:
+                    junk.sendto(b"\xfd\x00garbage" * 20, link.local_address)
+                except OSError:
+                    pass
+        finally:
+            junk.close()
+
+    import threading
+
+    thread = threading.Thread(target=flat_out, daemon=True)
+    thread.start()
+    try:
+        time.sleep(0.3)  # the queue is full by now
+        returns = []
+        for _ in range(3):
+            autopilot.sendto(heartbeat_packet(1), link.local_address)
+            t0 = time.monotonic()
+            got = []
+            while not got and time.monotonic() - t0 < 10.0:
+                got = [m for m in link.recv(5.0) if m.get_srcSystem() == 1]
+            returns.append(time.monotonic() - t0)
+            assert got, "the autopilot's message was lost in the flood"
+    finally:
+        stop[0] = True
+        thread.join(timeout=5)
+        autopilot.close()
+        link.close()
+    assert max(returns) < 2.5, returns  # it was the whole 5 s deadline
+    assert link.counters.dropped > 0

@@ -250,9 +250,10 @@ class Transport:
 
         Waits at most ``timeout_s`` for the first message, then drains what
         is already queued (bounded by ``max_messages``).  The deadline holds
-        while data keeps arriving: reading stops once ``timeout_s`` has
-        passed and at least :data:`MIN_DRAIN` datagrams / chunks were read
-        (a flood of datagrams delays the return by at most that many parses,
+        while data keeps arriving, and a flood does not hold back what came:
+        reading stops once at least :data:`MIN_DRAIN` datagrams / chunks were
+        read and either a message is in hand or ``timeout_s`` has passed (a
+        flood of datagrams delays the return by at most that many parses,
         each bounded, see :mod:`.framing`).  Never raises for bad input.
         Each message also carries its peer (:func:`peer_of`).
         """
@@ -267,8 +268,8 @@ class Transport:
         chunks_read = 0
         for _ in range(MAX_READ_CALLS):  # bounded by the deadline in practice
             now = time.monotonic()
-            if chunks_read >= MIN_DRAIN and now >= deadline:
-                break
+            if chunks_read >= MIN_DRAIN and (out or now >= deadline):
+                break  # a flood that never lets the queue empty holds back neither what came nor the deadline
             wait = max(deadline - now, 0.0) if not out else 0.0
             chunks = self._read(wait)
             if not chunks:
