@@ -1,41 +1,52 @@
 """``hale-sitl plant`` refuses bad input in one line, exit 2, before any work.
 
 Each case: exit status 2, exactly one line on stderr (no Traceback, no
-"trimming" line), no log folder created, and faster than a run that trims
-(the refusal comes before the plant is built).
+"trimming" line), no log folder created, and cheaper than a run that trims
+(the refusal comes before the plant is built).  "Cheaper" is measured in the
+child's CPU time, not wall time: on the shared 2-core machine (and with the
+suite on two xdist workers) wall time doubles with the load while CPU time does
+not, and the wall-time version failed at load ~3 (2.65 s against 1.35 s).  The
+margin stays: here a refusal costs 0.2-0.75 s of CPU, a trimmed run ~2 s (and
+~16 s when it compiles), so building the plant before refusing would fail it.
 """
 
 import math
+import resource
 import socket
 import subprocess
 import sys
-import time
 
 import pytest
 
 
+def _children_cpu_s():
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def run(args, cwd=None, timeout=60):
-    t0 = time.monotonic()
+    """(completed process, CPU seconds the child used: user + system)."""
+    before = _children_cpu_s()
     r = subprocess.run([sys.executable, "-m", "hale_sitl.cli", "plant", *args], capture_output=True, text=True,
                        timeout=timeout, cwd=cwd)
-    return r, time.monotonic() - t0
+    return r, _children_cpu_s() - before
 
 
-def fast(args, elapsed, trimmed_run_s):
-    """Whether a refusal took well under a trimmed run (once re-timed if the
-    shared machine was busy the first time)."""
+def fast(args, cpu_s, trimmed_run_s):
+    """Whether a refusal cost well under a trimmed run's CPU time (once re-measured, should a
+    child of an earlier test have been reaped inside the interval and counted)."""
     bound = 0.9 * trimmed_run_s
-    return elapsed < bound or run(args)[1] < bound
+    return cpu_s < bound or run(args)[1] < bound
 
 
 @pytest.fixture(scope="module")
 def trimmed_run_s(tmp_path_factory):
-    """Wall time of the shortest run that trims (the yardstick for "fast")."""
+    """CPU time of the shortest run that trims (the yardstick for "fast")."""
     log = tmp_path_factory.mktemp("ok") / "log"
-    r, elapsed = run(["--batch", "--duration", "0.004", "--log-dir", str(log)])
+    r, cpu_s = run(["--batch", "--duration", "0.004", "--log-dir", str(log)])
     assert r.returncode == 0, r.stderr
     assert log.is_dir()
-    return elapsed
+    return cpu_s
 
 
 def free_port(kind=socket.SOCK_DGRAM):
@@ -91,13 +102,13 @@ CASES = {
 def test_bad_input_is_one_line_exit_2_before_any_work(tmp_path, trimmed_run_s, name):
     args, needle = CASES[name]
     log = tmp_path / "new" / "log"
-    r, elapsed = run([*args, "--log-dir", str(log)])
+    r, cpu_s = run([*args, "--log-dir", str(log)])
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2, r.stderr
     assert len(lines) == 1 and lines[0].startswith("hale-sitl plant: ") and needle in lines[0], r.stderr
     assert "Traceback" not in r.stderr and r.stdout == ""
     assert not (tmp_path / "new").exists()
-    assert fast([*args, "--log-dir", str(log)], elapsed, trimmed_run_s), (elapsed, trimmed_run_s)
+    assert fast([*args, "--log-dir", str(log)], cpu_s, trimmed_run_s), (cpu_s, trimmed_run_s)
 
 
 def test_the_mach_limit_is_the_standard_atmosphere_s():
@@ -129,8 +140,8 @@ def test_a_port_in_use_is_refused(tmp_path, trimmed_run_s, kind):
     port = taken.getsockname()[1]
     args = ["--hil", f"{kind}:127.0.0.1:{port}", "--log-dir", str(tmp_path / "log")]
     try:
-        r, elapsed = run(args)
-        assert fast(args, elapsed, trimmed_run_s)
+        r, cpu_s = run(args)
+        assert fast(args, cpu_s, trimmed_run_s)
     finally:
         taken.close()
     lines = r.stderr.strip().splitlines()
@@ -158,9 +169,9 @@ def test_log_folders_that_cannot_be_written_are_refused(tmp_path, trimmed_run_s)
     ]
     for log_dir, message in cases:
         args = ["--batch", "--duration", "1", "--log-dir", log_dir]
-        r, elapsed = run(args)
+        r, cpu_s = run(args)
         assert r.returncode == 2 and r.stderr.strip().splitlines() == [f"hale-sitl plant: {message}"], r.stderr
-        assert fast(args, elapsed, trimmed_run_s)
+        assert fast(args, cpu_s, trimmed_run_s)
     assert a_file.read_text() == "x"
     # the ready file's folder too
     r, _ = run(["--batch", "--duration", "1", "--log-dir", str(tmp_path / "log"), "--ready-file",
