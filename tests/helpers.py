@@ -1,10 +1,20 @@
-"""Test aircraft built from the bundled file with fields changed."""
+"""Test aircraft built from the bundled file with fields changed; a MAVProxy subprocess; free ports."""
 
 from __future__ import annotations
 
 import copy
+import os
+import queue
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
 import tomllib
 from importlib import resources
+
+import pytest
 
 from hale_sitl.model.aircraft import parse_aircraft
 from hale_sitl.model.model import FlexibleAircraft
@@ -46,17 +56,27 @@ _SCHEDULES: dict = {}
 
 def bundled_schedule(speeds_m_s, altitude_m: float = 18000.0) -> dict:
     """The gain schedule of the bundled aircraft (2 + 2 modes) at these speeds, designed once per
-    test session and shared by the modules that fly it (each caller gets its own copy).  It goes
+    test process and shared by the modules that fly it (each caller gets its own copy).  It goes
     through the session's private schedule cache (tests/conftest.py), so `hale-sitl fly` without
     --gains and `replay` in a subprocess find the same design instead of designing again."""
     import json
 
     from hale_sitl.analysis.schedule import cached_schedule
 
+    import fcntl
+
+    from hale_sitl.analysis.schedule import default_cache_dir
+
     key = (tuple(float(v) for v in speeds_m_s), float(altitude_m))
     if key not in _SCHEDULES:
-        path = cached_schedule(FlexibleAircraft.from_file(), list(key[0]), key[1])
-        _SCHEDULES[key] = path.read_text()
+        # The xdist workers share the session's cache folder (they inherit HALE_SITL_CACHE from the
+        # process that loaded tests/conftest.py first): one designs, the other waits and loads the file.
+        cache = default_cache_dir()
+        cache.mkdir(parents=True, exist_ok=True)
+        with open(cache / "tests-design.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            path = cached_schedule(FlexibleAircraft.from_file(), list(key[0]), key[1])
+            _SCHEDULES[key] = path.read_text()
     return json.loads(_SCHEDULES[key])
 
 
@@ -88,3 +108,74 @@ def phc_wing_dict(aero_model: str = "present") -> dict:
     ]
     d["aero_model"] = aero_model
     return d
+
+
+# ------------------------------------------------------------------ ground stations
+MAVPROXY = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
+"""MAVProxy's script in this environment (the test extra installs it)."""
+needs_mavproxy = pytest.mark.skipif(not os.path.exists(MAVPROXY), reason="mavproxy.py not installed")
+
+
+def free_udp_port() -> int:
+    """A UDP port on loopback that was free a moment ago (for a peer that must be told a port before it
+    binds it, such as a ground station listening with ``udpin:``)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+class Mavproxy:
+    """MAVProxy as a subprocess (its state in ``state_dir``), commands typed on its stdin (it reads a
+    pipe line by line), its output read on a thread so that :meth:`wait_for` can look for a line."""
+
+    def __init__(self, master: str, state_dir, modules: str, cmd: str | None = None):
+        args = [sys.executable, MAVPROXY, f"--master={master}", f"--state-basedir={state_dir}",
+                f"--default-modules={modules}"] + ([f"--cmd={cmd}"] if cmd else [])
+        self.proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True, bufsize=1, cwd=state_dir)
+        self.lines: queue.Queue = queue.Queue()
+        threading.Thread(target=lambda: [self.lines.put(x) for x in self.proc.stdout], daemon=True).start()
+        self.seen: list[str] = []
+
+    def send(self, cmd: str) -> None:
+        self.proc.stdin.write(cmd + "\n")
+        self.proc.stdin.flush()
+
+    def wait_for(self, pattern: str, timeout_s: float = 10.0, every: str | None = None) -> str:
+        """The first line from now on that matches the regular expression ``pattern``; ``every``: a
+        command sent again every 0.5 s meanwhile.  AssertionError with the output when none comes."""
+        deadline = time.monotonic() + timeout_s
+        next_cmd = 0.0
+        while time.monotonic() < deadline:
+            if every is not None and time.monotonic() >= next_cmd:
+                self.send(every)
+                next_cmd = time.monotonic() + 0.5
+            try:
+                line = self.lines.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            self.seen.append(line)
+            if re.search(pattern, line):
+                return line
+        raise AssertionError(f"MAVProxy never printed {pattern!r}; last lines:\n" + "".join(self.seen[-40:]))
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=10)
+
+
+def wait_until_mavsdk_health(telemetry, timeout_s: float):
+    """MAVSDK's health once home and global position are known (or at the deadline)."""
+    deadline = time.monotonic() + timeout_s
+    health = telemetry.health()
+    while not (health.is_home_position_ok and health.is_global_position_ok) and time.monotonic() < deadline:
+        time.sleep(0.1)
+        health = telemetry.health()
+    return health

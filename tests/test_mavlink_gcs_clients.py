@@ -27,6 +27,8 @@ from hale_sitl.mavlink import Parameter, ParameterStore, VehicleServices, Vehicl
 from hale_sitl.mavlink.vehicle import NavOutput  # noqa: E402
 from hale_sitl.sensors.samples import ImuSample, StateTruth  # noqa: E402
 
+from .helpers import wait_until_mavsdk_health  # noqa: E402
+
 LAT, LON, ALT = 47.0, 8.0, 500.0
 
 
@@ -694,11 +696,7 @@ def test_mavsdk_health_home_and_parameters(autopilot):
         system = drone.first_autopilot(10.0)
         assert system is not None
         tel = Telemetry(system)
-        deadline = time.monotonic() + 10.0
-        health = tel.health()
-        while not (health.is_home_position_ok and health.is_global_position_ok) and time.monotonic() < deadline:
-            time.sleep(0.1)
-            health = tel.health()
+        health = wait_until_mavsdk_health(tel, 10.0)
         assert health.is_home_position_ok and health.is_global_position_ok and health.is_armable
         home = tel.home()
         assert (home.latitude_deg, home.longitude_deg, home.absolute_altitude_m) == \

@@ -8,11 +8,6 @@ line by line) once its output shows that the parameters were received.  The
 vehicle runs in a background thread at about twice real time.
 """
 
-import os
-import queue
-import re
-import subprocess
-import sys
 import threading
 import time
 
@@ -22,8 +17,9 @@ import pytest
 from hale_sitl.mavlink import Parameter, ParameterStore, VehicleServices, VehicleSnapshot, open_link
 from hale_sitl.sensors.samples import StateTruth
 
-MAVPROXY = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
-pytestmark = pytest.mark.skipif(not os.path.exists(MAVPROXY), reason="mavproxy.py not installed")
+from .helpers import Mavproxy, needs_mavproxy
+
+pytestmark = needs_mavproxy
 
 
 def snapshot_at(time_s):
@@ -65,46 +61,19 @@ def test_mavproxy_sees_vehicle_fetches_and_sets_parameter(tmp_path):
     veh = VehicleThread()
     veh.start()
     port = veh.link.local_address[1]
-    proc = subprocess.Popen(
-        [sys.executable, MAVPROXY, f"--master=udpout:127.0.0.1:{port}", f"--state-basedir={tmp_path}",
-         "--default-modules=param", "--cmd=param fetch"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
-        cwd=tmp_path)
-    lines = queue.Queue()
-    threading.Thread(target=lambda: [lines.put(x) for x in proc.stdout], daemon=True).start()
-    seen = []
-
-    def wait_for(pattern, timeout_s=10.0, every=None):
-        deadline = time.monotonic() + timeout_s
-        next_cmd = 0.0
-        while time.monotonic() < deadline:
-            if every is not None and time.monotonic() >= next_cmd:
-                proc.stdin.write(every + "\n")
-                proc.stdin.flush()
-                next_cmd = time.monotonic() + 0.5
-            try:
-                line = lines.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            seen.append(line)
-            if re.search(pattern, line):
-                return line
-        raise AssertionError(f"MAVProxy never printed {pattern!r}; output:\n{''.join(seen)}")
-
+    mav = Mavproxy(f"udpout:127.0.0.1:{port}", tmp_path, "param", cmd="param fetch")
     try:
-        wait_for(r"Detected vehicle 1:1")  # HEARTBEAT seen
-        wait_for(r"Received 3 parameters")  # PARAM_REQUEST_LIST answered in full
-        proc.stdin.write("param set TRIM_ARSPD 15\n")
-        proc.stdin.flush()
+        mav.wait_for(r"Detected vehicle 1:1")  # HEARTBEAT seen
+        mav.wait_for(r"Received 3 parameters")  # PARAM_REQUEST_LIST answered in full
+        mav.send("param set TRIM_ARSPD 15")
         deadline = time.monotonic() + 5
         while veh.effects.get("TRIM_ARSPD") != 15.0 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert veh.effects == {"TRIM_ARSPD": 15.0}  # on_change ran: the set took effect
         assert veh.params["TRIM_ARSPD"] == 15.0
-        wait_for(r"TRIM_ARSPD\s+15(\.0+)?\b", every="param show TRIM_ARSPD")  # MAVProxy got the echo
+        mav.wait_for(r"TRIM_ARSPD\s+15(\.0+)?\b", every="param show TRIM_ARSPD")  # MAVProxy got the echo
         assert veh.handled.get("PARAM_REQUEST_LIST", 0) >= 1 and veh.handled.get("PARAM_SET", 0) >= 1
     finally:
-        proc.kill()
-        proc.wait(timeout=5)
+        mav.close()
         veh.stop.set()
         veh.join(timeout=2)

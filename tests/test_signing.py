@@ -9,8 +9,6 @@ with ``signing key PASSPHRASE``, and the key definition of MAVProxy's
 import hashlib
 import json
 import os
-import queue
-import re
 import socket
 import subprocess
 import sys
@@ -28,9 +26,10 @@ from hale_sitl.mavlink import Parameter, ParameterStore, VehicleServices, Vehicl
 from hale_sitl.mavlink.signing import exposure_warning, key_from_file, passphrase_to_key  # noqa: E402
 from hale_sitl.sensors.samples import StateTruth  # noqa: E402
 
+from .helpers import Mavproxy, needs_mavproxy  # noqa: E402
+
 PASS = "correct-horse-battery"
 KEY = hashlib.sha256(PASS.encode("ascii")).digest()
-MAVPROXY = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
 
 
 def snapshot_at(time_s):
@@ -170,7 +169,7 @@ def test_exposure_warning_only_beyond_loopback_without_key():
     assert "signing" in exposure_warning("--gcs", "udpin:0.0.0.0:14550", None)
 
 
-@pytest.mark.skipif(not os.path.exists(MAVPROXY), reason="mavproxy.py not installed")
+@needs_mavproxy
 @pytest.mark.parametrize("command, vehicle_key", [("key", KEY), ("setup", None)])
 def test_mavproxy_with_signing_key_sets_parameter(tmp_path, command, vehicle_key):
     """`signing key PASSPHRASE` against a vehicle given the passphrase file's key;
@@ -186,31 +185,11 @@ def test_mavproxy_with_signing_key_sets_parameter(tmp_path, command, vehicle_key
 
     th = threading.Thread(target=run, daemon=True)
     th.start()
-    proc = subprocess.Popen(
-        [sys.executable, MAVPROXY, f"--master=udpout:127.0.0.1:{v.port}", f"--state-basedir={tmp_path}",
-         "--default-modules=param,signing", f"--cmd=signing {command} {PASS}; param fetch"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1, cwd=tmp_path)
-    lines = queue.Queue()
-    threading.Thread(target=lambda: [lines.put(x) for x in proc.stdout], daemon=True).start()
-    seen = []
-
-    def wait_for(pattern, timeout_s=15.0):
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            try:
-                line = lines.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            seen.append(line)
-            if re.search(pattern, line):
-                return line
-        raise AssertionError(f"MAVProxy never printed {pattern!r}; output:\n{''.join(seen)}")
-
+    mav = Mavproxy(f"udpout:127.0.0.1:{v.port}", tmp_path, "param,signing", cmd=f"signing {command} {PASS}; param fetch")
     try:
-        wait_for(r"Setup signing key")
-        wait_for(r"Received 2 parameters")
-        proc.stdin.write("param set TRIM_ARSPD 15\n")
-        proc.stdin.flush()
+        mav.wait_for(r"Setup signing key", timeout_s=15.0)
+        mav.wait_for(r"Received 2 parameters", timeout_s=15.0)
+        mav.send("param set TRIM_ARSPD 15")
         deadline = time.monotonic() + 8
         while v.params["TRIM_ARSPD"] != 15.0 and time.monotonic() < deadline:
             time.sleep(0.05)
@@ -218,8 +197,7 @@ def test_mavproxy_with_signing_key_sets_parameter(tmp_path, command, vehicle_key
         assert v.link.signing is not None and v.link.signing.key == KEY  # setup: installed by SETUP_SIGNING
         assert v.link.signing.counters.accepted_signed > 0 and v.link.signing.counters.refused == 0
     finally:
-        proc.kill()
-        proc.wait(timeout=5)
+        mav.close()
         stop.set()
         th.join(timeout=2)
         v.close()
