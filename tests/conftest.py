@@ -34,3 +34,35 @@ except ImportError:
     _BLAS_LIMIT = None
 else:
     _BLAS_LIMIT = threadpool_limits(limits=1)  # kept for the whole session
+
+
+# ------------------------------------------------------------------ shared, read-only set-up
+# Built once per test process (each xdist worker has its own) instead of once per module: the
+# bundled aircraft (~0.5 s), and its trims and linear models at 50 m/s and 18 km (~1 s), which
+# several modules derive the same way.  FlexibleAircraft is a frozen dataclass and no test writes
+# into these arrays; a test that needs a changed aircraft builds its own (tests/helpers.py).
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def fa():
+    """The bundled aircraft, 2 bending + 2 torsion modes."""
+    from hale_sitl.model.model import FlexibleAircraft
+
+    return FlexibleAircraft.from_file()
+
+
+@pytest.fixture(scope="session")
+def trim50(fa):
+    """The bundled aircraft at 50 m/s, 18 km: ``fa, env, tq, tc, lc, lq`` (quasi-rigid trim, complete
+    trim started from it, and their linear models)."""
+    from types import SimpleNamespace
+
+    from hale_sitl.analysis import linear, trim
+    from hale_sitl.environment.atmosphere import environment_vector
+
+    env = environment_vector(18000.0)
+    tq = trim.trim_quasi_rigid(fa, 50.0, env)
+    tc = trim.trim_complete(fa, 50.0, env, guess=tq)
+    return SimpleNamespace(fa=fa, env=env, tq=tq, tc=tc, lc=linear.linearize_complete(fa, tc),
+                           lq=linear.linearize_quasi_rigid(fa, tq))

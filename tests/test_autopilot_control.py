@@ -18,7 +18,6 @@ from hale_sitl.analysis.lqr import physical_map
 from hale_sitl.analysis.sampled import sampled_closed_loop_eigenvalues
 from hale_sitl.analysis.schedule import linear_models
 from hale_sitl.environment.atmosphere import environment_vector
-from hale_sitl.model.model import FlexibleAircraft
 from hale_sitl.runtime.actuators import SURFACE_TAU_S, THRUST_TAU_S
 from hale_sitl.runtime.plant import DivergenceError, PlantConfig, make_plant
 from hale_sitl.sensors.models import SensorConfig
@@ -26,11 +25,6 @@ from hale_sitl.sensors.models import SensorConfig
 from .helpers import bundled_schedule
 
 ALT = 18000.0
-
-
-@pytest.fixture(scope="module")
-def fa():
-    return FlexibleAircraft.from_file()
 
 
 @pytest.fixture(scope="module")

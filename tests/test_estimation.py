@@ -20,16 +20,10 @@ from autopilot.modal_kf import filter_riccati
 from autopilot.schedule import GainSchedule
 from hale_sitl.analysis import estimator, schedule
 from hale_sitl.mavlink import wingsens
-from hale_sitl.model.model import FlexibleAircraft
 from hale_sitl.runtime.plant import PlantConfig, make_plant
 from hale_sitl.sensors.models import SensorConfig
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="module")
-def fa():
-    return FlexibleAircraft.from_file()
 
 
 @pytest.fixture(scope="module")

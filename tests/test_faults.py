@@ -15,16 +15,10 @@ from pymavlink.dialects.v20 import common as M
 
 from hale_sitl.mavlink.link_faults import FaultyTransport, LinkFaults
 from hale_sitl.model.layout import AILERON, ELEVATOR, THRUST
-from hale_sitl.model.model import FlexibleAircraft
 from hale_sitl.runtime.actuators import THRUST_RATE_PER_S, ActuatorFault, ActuatorModel
 from hale_sitl.runtime.faults import SensorFault, SensorFaults
 from hale_sitl.runtime.plant import Plant, PlantConfig
 from hale_sitl.sensors.models import SensorConfig
-
-
-@pytest.fixture(scope="module")
-def fa():
-    return FlexibleAircraft.from_file()
 
 
 def _pair(fa):

@@ -22,8 +22,7 @@ from scipy.optimize import linear_sum_assignment
 
 from autopilot.schedule import GainSchedule, OperatingPoint, ScheduleError
 from hale_sitl import cli, cli_analyses
-from hale_sitl.analysis import linear, lqr, schedule, trim
-from hale_sitl.environment.atmosphere import environment_vector
+from hale_sitl.analysis import lqr, schedule
 from hale_sitl.model.aircraft import AircraftError, aircraft_fingerprint, load_aircraft, parse_aircraft
 from hale_sitl.model.layout import QUASI_RIGID_STATE_NAMES
 from hale_sitl.model.model import FlexibleAircraft
@@ -31,11 +30,6 @@ from tests.helpers import bundled_dict
 
 SPEEDS = (45.0, 50.0)
 ALT = 18000.0
-
-
-@pytest.fixture(scope="module")
-def fa():
-    return FlexibleAircraft.from_file()
 
 
 @pytest.fixture(scope="module")
@@ -48,12 +42,11 @@ def saved(fa, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def independent(fa):
-    """Linear models at 50 m/s rebuilt here, and both LQR gains from scipy's Riccati solver."""
-    env = environment_vector(ALT)
-    tq = trim.trim_quasi_rigid(fa, 50.0, env)
-    tc = trim.trim_complete(fa, 50.0, env, guess=tq)
-    lc, lq = linear.linearize_complete(fa, tc), linear.linearize_quasi_rigid(fa, tq)
+def independent(fa, trim50):
+    """Linear models at 50 m/s built outside the schedule code (tests/conftest.py: trim, then linearise),
+    and both LQR gains from scipy's Riccati solver."""
+    assert ALT == 18000.0  # the altitude of trim50
+    tc, lc, lq = trim50.tc, trim50.lc, trim50.lq
     R = lqr.bryson(lc.input_names, inputs=True)
     T = lqr.physical_map(fa, tc.x0)
     Qx = T.T @ lqr.bryson(lqr.physical_names(fa)) @ T

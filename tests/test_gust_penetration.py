@@ -20,16 +20,10 @@ import pytest
 
 from hale_sitl.environment.disturbances import OneMinusCosineGust, SteadyWind
 from hale_sitl.model import dynamics
-from hale_sitl.model.model import FlexibleAircraft
 from hale_sitl.runtime.plant import Plant, PlantConfig
 from hale_sitl.sensors.models import SensorConfig
 
 QUIET = PlantConfig(sensors=SensorConfig(noise=False))
-
-
-@pytest.fixture(scope="module")
-def fa():
-    return FlexibleAircraft.from_file()
 
 
 def test_per_point_uniform_wind_is_the_uniform_case_bit_for_bit(fa):

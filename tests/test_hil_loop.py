@@ -147,12 +147,6 @@ def fly(tmp_path, name, fa, duration_s, *, transport="tcpin", noise=False, doubl
 
 
 @pytest.fixture(scope="module")
-def fa():
-    from hale_sitl.model.model import FlexibleAircraft
-    return FlexibleAircraft.from_file()
-
-
-@pytest.fixture(scope="module")
 def flight(tmp_path_factory, fa):
     return fly(tmp_path_factory.mktemp("hil"), "flight", fa, FLIGHT_S)
 

@@ -10,7 +10,6 @@ import pytest
 
 from hale_sitl.environment.atmosphere import environment_vector
 from hale_sitl.model import dynamics
-from hale_sitl.model.model import FlexibleAircraft
 
 from . import kernel_reference as ref
 
@@ -18,12 +17,8 @@ ROUND_OFF = 1e-12  # relative to the largest entry of the vector compared
 
 
 @pytest.fixture(scope="module")
-def case():
-    fa = FlexibleAircraft.from_file()
-    from hale_sitl.analysis.trim import trim_complete
-
-    tc = trim_complete(fa, 50.0, environment_vector(18000.0))
-    return fa, tc
+def case(trim50):
+    return trim50.fa, trim50.tc  # tests/conftest.py: the trim at 50 m/s, 18 km
 
 
 def _random_states(fa, tc, n, seed):

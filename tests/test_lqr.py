@@ -4,19 +4,12 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from hale_sitl.analysis import gains_io, linear, lqr, trim
-from hale_sitl.environment.atmosphere import environment_vector
-from hale_sitl.model.model import FlexibleAircraft
+from hale_sitl.analysis import gains_io, linear, lqr
 
 
 @pytest.fixture(scope="module")
-def case():
-    fa = FlexibleAircraft.from_file()
-    env = environment_vector(18000.0)
-    tq = trim.trim_quasi_rigid(fa, 50.0, env)
-    tc = trim.trim_complete(fa, 50.0, env, guess=tq)
-    lc = linear.linearize_complete(fa, tc)
-    lq = linear.linearize_quasi_rigid(fa, tq)
+def case(trim50):
+    fa, lc, lq = trim50.fa, trim50.lc, trim50.lq  # tests/conftest.py: the trims and linear models at 50 m/s, 18 km
     return fa, lc, lq, lqr.table6(fa, lc, lq)
 
 

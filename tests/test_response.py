@@ -3,17 +3,12 @@
 import numpy as np
 import pytest
 
-from hale_sitl.analysis import linear, lqr, response, trim
-from hale_sitl.environment.atmosphere import environment_vector
-from hale_sitl.model.model import FlexibleAircraft
+from hale_sitl.analysis import lqr, response
 
 
 @pytest.fixture(scope="module")
-def case():
-    fa = FlexibleAircraft.from_file()
-    env = environment_vector(18000.0)
-    tc = trim.trim_complete(fa, 50.0, env)
-    lc = linear.linearize_complete(fa, tc)
+def case(trim50):
+    fa, tc, lc = trim50.fa, trim50.tc, trim50.lc  # tests/conftest.py: the trim and linear model at 50 m/s, 18 km
     return fa, tc, lc, lqr.lqr_design(lc, fa)
 
 

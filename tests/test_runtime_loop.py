@@ -12,14 +12,8 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from hale_sitl.runtime.vehicle_link import attach_gcs  # noqa: E402
-from hale_sitl.model.model import FlexibleAircraft  # noqa: E402
 from hale_sitl.runtime.loop import LinkLostError, RunLoop  # noqa: E402
 from hale_sitl.runtime.plant import PlantConfig, make_plant  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def fa():
-    return FlexibleAircraft.from_file()
 
 
 @pytest.mark.parametrize("factor", [1.0, 2.0])

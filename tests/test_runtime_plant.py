@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from hale_sitl.model.layout import AILERON, ELEVATOR, INPUT_NAMES, THRUST
-from hale_sitl.model.model import FlexibleAircraft
 from hale_sitl.runtime.actuators import SURFACE_TAU_S, THRUST_RATE_PER_S, ActuatorModel
 from hale_sitl.runtime.loop import RunLoop
 from hale_sitl.runtime.plant import DivergenceError, PlantConfig, make_plant
@@ -22,11 +21,6 @@ from hale_sitl.runtime.recorder import read_truth
 from hale_sitl.sensors.models import SensorConfig
 
 QUIET = PlantConfig(sensors=SensorConfig(noise=False))
-
-
-@pytest.fixture(scope="module")
-def fa():
-    return FlexibleAircraft.from_file()
 
 
 def test_channel_order_matches_the_mavlink_channel_map():

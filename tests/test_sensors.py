@@ -6,18 +6,12 @@ import numpy as np
 import pytest
 from ambiance import Atmosphere
 
-from hale_sitl.model.model import FlexibleAircraft
 from hale_sitl.runtime.plant import PlantConfig, make_plant
 from hale_sitl.sensors.airdata import IsaTable
 from hale_sitl.sensors.geodesy import GeodeticOrigin
 from hale_sitl.sensors.models import Kinematics, SensorConfig, specific_force
 
 G = 9.80665
-
-
-@pytest.fixture(scope="module")
-def fa():
-    return FlexibleAircraft.from_file()
 
 
 def test_noise_off_imu_at_trim_reads_gravity_rotated_by_pitch(fa):
