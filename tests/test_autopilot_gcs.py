@@ -97,7 +97,11 @@ def test_heartbeat_names_the_mode_and_commands_are_acknowledged(flight):
 
 def test_sensor_silence_is_a_failsafe_and_control_resumes(flight):
     gcs, plant, _ = flight
-    wait_msg(gcs, "HEARTBEAT", lambda m: m.get_srcSystem() == 1, timeout_s=90.0)
+    # Flying first: NAV_CONTROLLER_OUTPUT comes only once the autopilot has a measurement, so sensor data
+    # flowed and can be lost.  (A HEARTBEAT came before the plant's first HIL_SENSOR: when this test was
+    # the first of the module to run -- alone on an xdist worker -- the plant was stopped before it ever
+    # sent data, and "HIL sensor data lost" never came.)
+    wait_msg(gcs, "NAV_CONTROLLER_OUTPUT", timeout_s=90.0)
     plant.send_signal(signal.SIGSTOP)
     try:
         wait_msg(gcs, "STATUSTEXT", lambda m: "HIL sensor data lost" in m.text, timeout_s=10.0)

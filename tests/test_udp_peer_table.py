@@ -160,7 +160,12 @@ def test_twenty_extra_heartbeat_senders_do_not_push_the_autopilot_out(tmp_path):
         while len(hil.transport.peers) < MAX_UDP_PEERS and time.monotonic() < deadline:
             hil.poll(0.01)
         assert len(hil.transport.peers) == MAX_UDP_PEERS  # the table is full of flooders
-        loop = RunLoop(plant, "lockstep", hil=hil, connect_timeout_s=20.0, stall_timeout_s=5.0, notice=notes.append)
+        # lockstep_timeout_s 3 s, not the default 0.5: on a loaded machine (load 7, xdist) draining the
+        # flood queued ahead of the autopilot's answer took longer than 0.5 s of wall time and counted as a
+        # silence although the answer came.  An autopilot pushed out of the table never answers: that is
+        # still a silence (3 s), and the stall timeout ends the run.
+        loop = RunLoop(plant, "lockstep", hil=hil, connect_timeout_s=20.0, lockstep_timeout_s=3.0,
+                       stall_timeout_s=15.0, notice=notes.append)
         stats = loop.run(2.0)
         peers = hil.transport.peers
     finally:
