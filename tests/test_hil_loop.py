@@ -32,6 +32,10 @@ from hale_sitl.runtime.plant import PlantConfig, make_plant  # noqa: E402
 from hale_sitl.runtime.recorder import read_truth  # noqa: E402
 from hale_sitl.sensors.models import SensorConfig  # noqa: E402
 
+pytestmark = pytest.mark.xdist_group("hil_loop")
+"""One xdist worker runs this module (``--dist loadgroup``): the 60 s lockstep flight (``flight``) is a
+module fixture, built once in each worker that runs a test of the module; split, it is flown twice."""
+
 G = 9.80665
 DT = 0.004
 FLIGHT_S = 60.0
@@ -131,7 +135,11 @@ def fly(tmp_path, name, fa, duration_s, *, transport="tcpin", noise=False, doubl
         kwargs=dict(requests=requests))
     proc.start()
     try:
-        loop = RunLoop(plant, mode, hil=hil, connect_timeout_s=20.0, stall_timeout_s=10.0)
+        # lockstep_timeout_s: these flights count messages exactly, and a period sent again is one more
+        # HIL_SENSOR; the default 0.5 s of wall time without an answer was reached at load 7 on the two
+        # shared cores (15004 sensor messages instead of 15000).  A lost answer still shows: it waits 5 s,
+        # then counts a resend.  Sending again is tested in test_fly.py and test_runtime_loop.py.
+        loop = RunLoop(plant, mode, hil=hil, connect_timeout_s=20.0, lockstep_timeout_s=5.0, stall_timeout_s=30.0)
         if mode == "realtime":  # start when the autopilot is there, as in lockstep
             loop.wait_for_autopilot()
         stats = loop.run(duration_s)
