@@ -8,11 +8,9 @@ ground station (MAVProxy, subprocess) commands the autopilot.
 import json
 import math
 import os
-import queue
-import socket
+import re
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -21,10 +19,9 @@ import pytest
 from hale_sitl.model.model import FlexibleAircraft
 from hale_sitl.runtime.recorder import read_truth
 
-from .helpers import bundled_schedule
+from .helpers import Mavproxy, bundled_schedule, free_udp_port, needs_mavproxy, wait_until_mavsdk_health
 
 ALT = 18000.0
-MAVPROXY = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
 
 
 @pytest.fixture(scope="module")
@@ -185,47 +182,23 @@ def test_rigid_feedback_destabilises_the_flexible_aircraft(gains, tmp_path):
     assert amps["full"][1] < amps["full"][0], amps
 
 
-def _free_udp_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 class MavproxySession:
     """`hale-sitl fly` with its GCS link to a real MAVProxy subprocess, commands typed on its stdin."""
 
     def __init__(self, gains, tmp_path, duration_s, speed_factor=8.0):
-        port = _free_udp_port()
+        port = free_udp_port()
         self.log_dir = tmp_path / "fly"
         self.fly = subprocess.Popen(
             [sys.executable, "-m", "hale_sitl.cli", "fly", "--speed-factor", str(speed_factor), "--gains", str(gains),
              "--log-dir", str(self.log_dir), "--duration", str(duration_s), "--gcs", f"udpout:127.0.0.1:{port}",
              "--no-noise"], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        self.mav = subprocess.Popen(
-            [sys.executable, MAVPROXY, f"--master=udpin:127.0.0.1:{port}", f"--state-basedir={tmp_path}",
-             "--default-modules=mode,misc,cmdlong,wp"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1, cwd=tmp_path)
-        self.lines = queue.Queue()
-        threading.Thread(target=lambda: [self.lines.put(x) for x in self.mav.stdout], daemon=True).start()
-        self.seen = []
+        self.mav = Mavproxy(f"udpin:127.0.0.1:{port}", tmp_path, "mode,misc,cmdlong,wp")
 
     def wait_for(self, text, timeout_s=120.0):
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            try:
-                line = self.lines.get(timeout=0.2)
-            except queue.Empty:
-                continue
-            self.seen.append(line)
-            if text in line:
-                return line
-        raise AssertionError(f"MAVProxy never printed {text!r}; last lines:\n" + "".join(self.seen[-30:]))
+        return self.mav.wait_for(re.escape(text), timeout_s)
 
     def send(self, cmd):
-        self.mav.stdin.write(cmd + "\n")
-        self.mav.stdin.flush()
+        self.mav.send(cmd)
 
     def finish(self, timeout_s=300):
         try:
@@ -234,17 +207,37 @@ class MavproxySession:
             self.close()
         return read_truth(self.log_dir)
 
+    def finish_on(self, text, then_s):
+        """The flight's truth log, ended ``then_s`` seconds of simulation time after MAVProxy prints
+        ``text`` (SIGTERM: `fly` ends both processes and closes the logs), or at its duration."""
+        while self.fly.poll() is None:
+            try:
+                self.mav.wait_for(re.escape(text), timeout_s=1.0)
+            except AssertionError:
+                continue
+            t_end = self._sim_time_s() + then_s
+            while self.fly.poll() is None and self._sim_time_s() < t_end:
+                time.sleep(0.2)
+            self.fly.terminate()
+            break
+        return self.finish(timeout_s=60)
+
+    def _sim_time_s(self):
+        """Simulation time of the truth log written so far (its raw chunks, one a second)."""
+        try:
+            t = read_truth(self.log_dir, mmap=True)["t"]  # a page or two, not the whole log
+        except (OSError, ValueError, KeyError):
+            return 0.0
+        return float(t[-1]) if len(t) else 0.0
+
     def close(self):
-        for p in (self.mav, self.fly):
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-
-
-needs_mavproxy = pytest.mark.skipif(not os.path.exists(MAVPROXY), reason="mavproxy.py not installed")
+        self.mav.close()
+        if self.fly.poll() is None:
+            self.fly.terminate()
+            try:
+                self.fly.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.fly.kill()
 
 
 def _ne_to_latlon(north_m, east_m, lat0=47.397742, lon0=8.545594):
@@ -300,10 +293,15 @@ def test_mavproxy_three_waypoint_mission_is_flown_in_auto(gains, tmp_path):
         s.wait_for("Mission: 3 items")
         s.send("mode AUTO")
         s.wait_for("AUTO>")
+        # The flight ends 20 s of simulation time after the autopilot says the mission is complete (its
+        # STATUSTEXT "Mode RTL (mission complete)", at t ~ 156 s): WP3 counts as reached at its 200 m
+        # radius and the closest approach comes ~4 s later, as RTL turns; what follows the 20 s is RTL
+        # flight that nothing below checks (the 230 s duration flew ~55 s more of it).  A mission that is
+        # never completed still flies to 230 s and fails the checks as before.
+        d = s.finish_on("mission complete", then_s=20.0)
     except BaseException:
         s.close()
         raise
-    d = s.finish()
     n, e = d["x"][:, 0], d["x"][:, 1]
     miss = [np.hypot(n - wn, e - we).min() for wn, we in wps]
     # WP1 lies straight ahead, WP3 at the end of a leg long enough to settle on; WP2 follows a
@@ -365,7 +363,7 @@ def test_mavsdk_sees_home_in_air_arms_and_flies_goto(gains, tmp_path):
     from mavsdk.plugins.param import Param
     from mavsdk.plugins.telemetry import Telemetry
 
-    port = _free_udp_port()
+    port = free_udp_port()
     log_dir = tmp_path / "fly"
     drone = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
     assert drone.add_any_connection(f"udpin://127.0.0.1:{port}") == mavsdk.ConnectionResult.SUCCESS
@@ -378,11 +376,7 @@ def test_mavsdk_sees_home_in_air_arms_and_flies_goto(gains, tmp_path):
         system = drone.first_autopilot(120.0)
         assert system is not None
         tel = Telemetry(system)
-        deadline = time.monotonic() + 30.0
-        health = tel.health()
-        while not (health.is_home_position_ok and health.is_global_position_ok) and time.monotonic() < deadline:
-            time.sleep(0.2)
-            health = tel.health()
+        health = wait_until_mavsdk_health(tel, 30.0)
         assert health.is_home_position_ok and health.is_global_position_ok
         assert tel.in_air()
         home = tel.home()
