@@ -18,6 +18,10 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 from .helpers import bundled_schedule  # noqa: E402
 
 
+pytestmark = pytest.mark.xdist_group("autopilot_gcs")
+"""One xdist worker runs this module (``--dist loadgroup``): both tests use one flight (``flight``)."""
+
+
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("apgcs")

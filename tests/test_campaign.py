@@ -32,6 +32,10 @@ from hale_sitl.campaign.engine import run_campaign  # noqa: E402
 from hale_sitl.campaign.report import severity  # noqa: E402
 from hale_sitl.campaign.spec import CampaignError, load_campaign, parse_campaign  # noqa: E402
 
+pytestmark = pytest.mark.xdist_group("campaign")
+"""One xdist worker runs this module (``--dist loadgroup``): the serial reference campaign (``serial``) is a
+module fixture, built once in each worker that runs a test of the module; split, it is flown twice."""
+
 SITL = [sys.executable, "-m", "hale_sitl.cli"]
 DASK = str(Path(sys.executable).with_name("dask"))
 AMPLITUDES = [1.0, 4.0, 7.0]

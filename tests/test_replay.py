@@ -21,6 +21,10 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.xdist_group("replay")
+"""One xdist worker runs this module (``--dist loadgroup``): the bundled library (``library``, ~75 s of flights) is a
+module fixture, built once in each worker that runs a test of the module; split, it is flown twice."""
+
 ROOT = Path(__file__).resolve().parents[1]
 BUNDLED = sorted((ROOT / "scenarios").glob("*.toml"))
 SHORT_S = 6.0
