@@ -162,13 +162,18 @@ class Mavproxy:
         raise AssertionError(f"MAVProxy never printed {pattern!r}; last lines:\n" + "".join(self.seen[-40:]))
 
     def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
+        end_process(self.proc)
+
+
+def end_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
+    """SIGTERM, and SIGKILL if it has not ended within ``timeout_s``."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=timeout_s)
 
 
 def wait_until_mavsdk_health(telemetry, timeout_s: float):

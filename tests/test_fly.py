@@ -19,7 +19,7 @@ import pytest
 from hale_sitl.model.model import FlexibleAircraft
 from hale_sitl.runtime.recorder import read_truth
 
-from .helpers import Mavproxy, bundled_schedule, free_udp_port, needs_mavproxy, wait_until_mavsdk_health
+from .helpers import Mavproxy, bundled_schedule, end_process, free_udp_port, needs_mavproxy, wait_until_mavsdk_health
 
 ALT = 18000.0
 
@@ -232,12 +232,7 @@ class MavproxySession:
 
     def close(self):
         self.mav.close()
-        if self.fly.poll() is None:
-            self.fly.terminate()
-            try:
-                self.fly.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.fly.kill()
+        end_process(self.fly, 20.0)
 
 
 def _ne_to_latlon(north_m, east_m, lat0=47.397742, lon0=8.545594):
