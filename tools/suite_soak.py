@@ -1,0 +1,60 @@
+"""Run the test suite (or some tests) again and again; one line per run: wall time, load, result.
+
+    python tools/suite_soak.py --runs 10                       # README's command, ten times
+    python tools/suite_soak.py --runs 20 -- -n 2 "tests/test_runtime_plant.py::test_cli_signals_close_the_logs"
+
+What issue 13 asks ("green ten times in a row") takes hours on a 2-core machine, so it is a tool and
+not a test.  Wall times on a shared machine mean little without the load: each line gives the 1-minute
+load average before and after the run.  Exit status 0 when every run passed.  Each run's output is kept
+in --out (default: a new temporary folder) for the runs that failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+README_ARGS = ["-q", "-n", "2", "--dist", "loadgroup"]
+"""README's test command: .venv/bin/python -m pytest -q -n 2 --dist loadgroup."""
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=10, help="how many runs (default 10)")
+    p.add_argument("--out", help="folder for the output of each run (default: a new temporary folder)")
+    p.add_argument("--keep-going", action="store_true", help="do not stop at the first failed run")
+    p.add_argument("pytest_args", nargs="*", help="after --: pytest's arguments (default: README's)")
+    args = p.parse_args(argv)
+    if args.runs < 1:
+        p.error("--runs must be >= 1")
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="suite-soak-"))
+    out.mkdir(parents=True, exist_ok=True)
+    cmd = [sys.executable, "-m", "pytest", *(args.pytest_args or README_ARGS)]
+    print("command:", " ".join(cmd), "| output in", out, flush=True)
+    failed = 0
+    for k in range(1, args.runs + 1):
+        load0 = os.getloadavg()[0]
+        t0 = time.monotonic()
+        log = out / f"run{k:02d}.txt"
+        with open(log, "w") as f:
+            r = subprocess.run(cmd, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        wall = time.monotonic() - t0
+        lines = [x for x in log.read_text().splitlines() if x.strip()]
+        print(f"run {k}: {wall:7.1f} s wall, load {load0:.2f} -> {os.getloadavg()[0]:.2f}, exit {r.returncode}: "
+              f"{lines[-1] if lines else '(no output)'}", flush=True)
+        if r.returncode != 0:
+            failed += 1
+            if not args.keep_going:
+                break
+    print(f"{failed} failed run(s)", flush=True)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
