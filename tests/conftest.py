@@ -66,3 +66,22 @@ def trim50(fa):
     tc = trim.trim_complete(fa, 50.0, env, guess=tq)
     return SimpleNamespace(fa=fa, env=env, tq=tq, tc=tc, lc=linear.linearize_complete(fa, tc),
                            lq=linear.linearize_quasi_rigid(fa, tq))
+
+
+# ------------------------------------------------------------------ order on two workers
+FIRST_ON_WORKERS = ("test_replay", "test_fly", "test_campaign", "test_hil_loop", "test_estimation")
+"""Modules sent to the xdist workers first: the longest (a grouped module goes to one worker whole, and
+test_fly holds the longest single tests, MAVProxy and MAVSDK flights of 40-80 s).  Sent last, one of
+them kept one worker busy while the other had nothing left to run.  Only the order across modules
+changes, and only under xdist; within a module the tests keep the file's order."""
+
+
+def pytest_collection_modifyitems(config, items):
+    if not hasattr(config, "workerinput"):  # an xdist worker (the controller does not collect)
+        return
+
+    def rank(item):
+        name = item.module.__name__.rsplit(".", 1)[-1] if item.module is not None else ""
+        return FIRST_ON_WORKERS.index(name) if name in FIRST_ON_WORKERS else len(FIRST_ON_WORKERS)
+
+    items.sort(key=rank)  # stable

@@ -1,13 +1,16 @@
 """Bad input to every subcommand: one line on stderr, exit 2, no traceback,
 nothing created on disk, quickly (the checks run before any trim or design).
 
-Each case is run as a user runs it (a subprocess in an empty folder).
+Each case is run as a user runs it (a subprocess in an empty folder).  "Quickly" is
+the child's CPU time, not wall time: at load 4-7 on the two shared cores (the suite on
+two xdist workers, other work beside it) the campaign and replay refusals took 7-8 s
+of wall time for 1.2-1.4 s of CPU.
 """
 
 import os
+import resource
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -75,15 +78,17 @@ CASES = [
 def test_bad_input_is_one_line_exit_2_and_creates_nothing(tmp_path, prog, argv, word):
     env = dict(os.environ, PYTHONPATH=os.getcwd() + os.pathsep + os.environ.get("PYTHONPATH", ""))
     (tmp_path / "g.json").write_text("{}")  # exists (its content is checked after the flags)
-    t0 = time.monotonic()
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     r = subprocess.run(prog + argv.split(), cwd=tmp_path, capture_output=True, text=True, timeout=60, env=env)
-    elapsed = time.monotonic() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu_s = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2, r.stderr
     assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
     assert word in lines[0], lines[0]
     assert [p.name for p in tmp_path.iterdir()] == ["g.json"], "something was created on disk"
-    assert elapsed < 5.0, f"{elapsed:.1f} s"  # about 0.2-0.9 s here; a loaded CI machine is slower
+    # 0.2-1.4 s of CPU here (the campaign command imports Dask); the old bound, now in CPU seconds
+    assert cpu_s < 5.0, f"{cpu_s:.1f} s of CPU"
 
 
 def test_autopilot_port_in_use_is_one_line(tmp_path):
