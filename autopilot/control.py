@@ -168,6 +168,11 @@ class Controller:
         self.lower = np.asarray(schedule.lower, float)
         self.upper = np.asarray(schedule.upper, float)
         self.weight_n = float(schedule.mass_kg) * G0_M_S2
+        self._override = np.array([self.i_X, self.i_Y, self.i_Z, self.i_phi, self.i_theta, self.i_psi,
+                                   self.i_u, self.i_w, self.i_p, self.i_q, self.i_r])
+        """Entries of e set by the outer loops, in the order update() writes them."""
+        if len(set(self._override.tolist())) != len(self._override):
+            raise ValueError("measured variables X, Y, Z, phi, theta, psi, u, w, p, q, r must be distinct")
         self.ref = _References()
         self.last: ControlOutput | None = None
 
@@ -184,7 +189,7 @@ class Controller:
         return np.clip(op.u0 / self.scale, self.lower, self.upper)
 
     # ------------------------------------------------------------------
-    def _advance_references(self, m: Measurement, t: Targets, dt: float, theta_meas: float, phi_meas: float) -> None:
+    def _advance_references(self, m: Measurement, t: Targets, dt: float, psi_meas: float) -> None:
         L, r = self.limits, self.ref
         V = max(m.airspeed_m_s, 1.0)
         # airspeed reference: limited acceleration toward the target
@@ -192,23 +197,24 @@ class Controller:
         r.V_dot = _clamp((dv / max(dt, 1e-9), -L.accel_max_m_s2, L.accel_max_m_s2)) if dt > 0 else 0.0
         r.V += r.V_dot * dt
         # heading: bank reference toward what the desired heading asks, then psi_ref turns
-        if t.lateral.heading_rad is None:
-            r.psi = float(m.z[self.i_psi])
+        lateral = t.lateral
+        if lateral.heading_rad is None:
+            r.psi = psi_meas
             phi_target = _clamp((t.roll_stick, -1.0, 1.0)) * L.bank_max_rad
         else:
-            err = wrap_pi(t.lateral.heading_rad - r.psi)
-            rate = t.lateral.turn_rate_ff_rad_s + L.heading_gain_per_s * err
+            err = wrap_pi(lateral.heading_rad - r.psi)
+            rate = lateral.turn_rate_ff_rad_s + L.heading_gain_per_s * err
             phi_target = math.atan(V * rate / G0_M_S2)
         phi_target = _clamp((phi_target, -L.bank_max_rad, L.bank_max_rad))
         step = L.roll_rate_max_rad_s * dt
         r.phi += _clamp((phi_target - r.phi, -step, step))
         psi_dot = G0_M_S2 * math.tan(r.phi) / V
-        if t.lateral.heading_rad is not None:
+        if lateral.heading_rad is not None:
             r.psi = wrap_pi(r.psi + psi_dot * dt)
             # never let the reference run away from the aircraft (e.g. after a saturation)
-            lag = wrap_pi(r.psi - float(m.z[self.i_psi]))
+            lag = wrap_pi(r.psi - psi_meas)
             if abs(lag) > 3.0 * L.psi_error_max_rad:
-                r.psi = wrap_pi(float(m.z[self.i_psi]) + math.copysign(3.0 * L.psi_error_max_rad, lag))
+                r.psi = wrap_pi(psi_meas + math.copysign(3.0 * L.psi_error_max_rad, lag))
         r.extra["psi_dot"] = psi_dot
         # altitude: limited climb rate and vertical acceleration
         if t.altitude_m is None:
@@ -230,8 +236,9 @@ class Controller:
         dt = 0.0 if r.last_time_s is None else max(0.0, min(m.time_s - r.last_time_s, 0.1))
         r.last_time_s = m.time_s
         z = m.z
-        theta_meas, phi_meas = float(z[self.i_theta]), float(z[self.i_phi])
-        self._advance_references(m, targets, dt, theta_meas, phi_meas)
+        zl = z.tolist()  # Python floats: the scalar arithmetic below without numpy scalars (same values)
+        theta_meas, phi_meas, psi_meas = zl[self.i_theta], zl[self.i_phi], zl[self.i_psi]
+        self._advance_references(m, targets, dt, psi_meas)
         sigma = m.airspeed_m_s
         op = self.schedule.at(sigma, self.feedback)
         op_ref = self.schedule.at(r.V, self.feedback)
@@ -240,9 +247,6 @@ class Controller:
         psi_dot = r.extra.get("psi_dot", 0.0)
 
         e = z - op.z0
-        e[self.i_X] = 0.0
-        e[self.i_Y] = 0.0
-        e[self.i_Z] = _clamp((r.h - m.alt_m, -L.z_error_max_m, L.z_error_max_m))  # Z is down
         theta0 = float(op.z0[self.i_theta])
         if targets.altitude_m is None:
             pitch_offset = _clamp((targets.pitch_stick, -1, 1)) * L.pitch_offset_max_rad
@@ -250,17 +254,23 @@ class Controller:
             pitch_offset = gamma + r.int_h
         pitch_offset = _clamp((pitch_offset, -L.pitch_offset_max_rad, L.pitch_offset_max_rad))
         theta_ref = theta0 + pitch_offset
-        e[self.i_phi] = phi_meas - r.phi
-        e[self.i_theta] = theta_meas - theta_ref
-        e[self.i_psi] = _clamp((wrap_pi(float(z[self.i_psi]) - r.psi), -L.psi_error_max_rad, L.psi_error_max_rad))
-        # body velocities of the commanded steady flight (trim at V_ref)
-        e[self.i_u] = _clamp((z[self.i_u] - op_ref.z0[self.i_u], -L.u_error_max_m_s, L.u_error_max_m_s))
-        e[self.i_w] = float(z[self.i_w] - op_ref.z0[self.i_w])
+        z0_ref = op_ref.z0
         sth, cth = math.sin(theta_meas), math.cos(theta_meas)
         sph, cph = math.sin(phi_meas), math.cos(phi_meas)
-        e[self.i_p] = float(z[self.i_p]) + psi_dot * sth
-        e[self.i_q] = float(z[self.i_q]) - psi_dot * sph * cth
-        e[self.i_r] = float(z[self.i_r]) - psi_dot * cph * cth
+        # the errors the LQR sees in place of z - z0 (one write into e, in the order of _override)
+        e[self._override] = (
+            0.0, 0.0,  # X, Y: guidance's
+            _clamp((r.h - m.alt_m, -L.z_error_max_m, L.z_error_max_m)),  # Z is down
+            phi_meas - r.phi,
+            theta_meas - theta_ref,
+            _clamp((wrap_pi(psi_meas - r.psi), -L.psi_error_max_rad, L.psi_error_max_rad)),
+            # body velocities of the commanded steady flight (trim at V_ref)
+            _clamp((zl[self.i_u] - float(z0_ref[self.i_u]), -L.u_error_max_m_s, L.u_error_max_m_s)),
+            zl[self.i_w] - float(z0_ref[self.i_w]),
+            zl[self.i_p] + psi_dot * sth,
+            zl[self.i_q] - psi_dot * sph * cth,
+            zl[self.i_r] - psi_dot * cph * cth,
+        )
 
         u = op.u0 - op.G @ e
         thrust_ff = (self.weight_n * math.sin(gamma) + self.weight_n / G0_M_S2 * r.V_dot) / N_ENGINES

@@ -24,6 +24,27 @@ from hale_sitl.mavlink.transport import open_link
 ELASTIC_MSG_ID = M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY
 REQUEST_RETRY_S = 0.5
 
+_PACK_ACTUATORS = fastcodec.payload_packer(M.MAVLink_hil_actuator_controls_message)
+"""HIL_ACTUATOR_CONTROLS from its fields in wire order (time_usec, flags, controls[16], mode)."""
+_CHANNEL_LOWER = tuple(0.0 if i in channels.THRUST_CHANNELS else -1.0 for i in range(channels.N_CONTROLS))
+"""Lower end of each channel's range (thrust 0..1, the others -1..1): channels.clip_controls's."""
+
+
+def actuator_values(controls) -> list[float]:
+    """The 16 channel values HIL_ACTUATOR_CONTROLS carries: ``channels.clip_controls`` (padded with
+    zeros, NaN -> 0, +-inf -> +-1, clipped to each channel's range) in scalar Python, without
+    numpy's per-call overhead (the same comparisons as numpy's clip, max(x, lo) = x > lo ? x : lo
+    then min(., 1) = . < 1 ? . : 1, so the same values, signed zeros included)."""
+    out = []
+    for v, lo in zip(controls.tolist() if hasattr(controls, "tolist") else controls, _CHANNEL_LOWER):
+        v = float(v)
+        if v != v:
+            v = 0.0
+        v = v if v > lo else lo
+        out.append(v if v < 1.0 else 1.0)
+    out.extend([0.0] * (channels.N_CONTROLS - len(out)))
+    return out
+
 
 @dataclass
 class Frame:
@@ -161,9 +182,10 @@ class HilClient:
     def send_controls(self, time_usec: int, controls, *, armed: bool = True) -> None:
         """HIL_ACTUATOR_CONTROLS answering the HIL_SENSOR of ``time_usec`` (lockstep flag)."""
         mode = M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
-        # the precompiled framing of hale_sitl.mavlink.fastcodec: pymavlink's bytes, faster
-        self._send(fastcodec.fast(channels.encode_hil_actuator_controls(time_usec * 1e-6, controls, lockstep=True,
-                                                                        mode=mode)))
+        # the fields of channels.encode_hil_actuator_controls(time_usec * 1e-6, controls, lockstep=True, mode=mode),
+        # framed by hale_sitl.mavlink.fastcodec without a pymavlink message object: pymavlink's bytes, faster
+        self._send(_PACK_ACTUATORS(int(round(time_usec * 1e-6 * 1e6)), channels.LOCKSTEP_FLAG,
+                                   *actuator_values(controls), mode))
 
     def close(self) -> None:
         self.transport.close()

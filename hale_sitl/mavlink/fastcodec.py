@@ -175,3 +175,55 @@ def decode_frame(frame: bytes):
 
 
 __all__ = ["FastMessage", "HOT_MESSAGES", "decode_frame", "fast", "frame_v2"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Added for the bundled autopilot's answer (issue 9): a hot message given by its field values in
+# wire order, without a pymavlink message object.  The functions above are unchanged.
+
+class PayloadMessage:
+    """A :data:`HOT_MESSAGES` message given as its packed payload (wire order, full length), sent
+    with :func:`frame_v2`: the bytes of pymavlink's ``pack`` of the same fields.  MAVLink 1
+    (``force_mavlink1``) builds the pymavlink message from the payload and packs that."""
+
+    __slots__ = ("payload", "_layout")
+
+    def __init__(self, layout: _Layout, payload: bytes) -> None:
+        self.payload, self._layout = payload, layout
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        if force_mavlink1 or not _V2:
+            return self.message().pack(mav, force_mavlink1=force_mavlink1)
+        return frame_v2(self._layout, self.payload, mav)
+
+    def message(self):
+        """The pymavlink message of these fields."""
+        layout = self._layout
+        t = layout.struct.unpack(self.payload)
+        args = []
+        for at, width, is_array, is_char in layout._unpack_plan:
+            args.append(list(t[at:at + width]) if is_array else t[at].rstrip(b"\x00") if is_char else t[at])
+        return layout.cls(*args)
+
+    def get_type(self) -> str:
+        return self._layout.name
+
+    def get_msgId(self) -> int:  # noqa: N802 -- pymavlink's name
+        return self._layout.msg_id
+
+
+def payload_packer(cls):
+    """``pack(*fields in wire order) -> PayloadMessage`` for a :data:`HOT_MESSAGES` type ``cls``
+    (wire order: pymavlink's ``ordered_fieldnames``, arrays flattened)."""
+    layout = _LAYOUTS[cls.id]
+    if layout.cls is not cls:
+        raise ValueError(f"{cls.__name__} is not one of the hot messages")
+    pack = layout.struct.pack
+
+    def packer(*fields) -> PayloadMessage:
+        return PayloadMessage(layout, pack(*fields))
+
+    return packer
+
+
+__all__ += ["PayloadMessage", "payload_packer"]

@@ -1,0 +1,322 @@
+"""Where the bundled autopilot's time goes, per sensor period (issue 9).
+
+Two measurements:
+
+* ``live``: the plant in lockstep over UDP loopback (as ``hale-sitl fly --fast --no-gcs`` starts it)
+  and the autopilot in this process, optionally under cProfile; prints the autopilot's CPU per
+  period (``time.process_time`` over the steady part: the first seconds, imports, trim and the
+  first GPS fix excluded), the real-time factor, and with ``--profile`` the cumulative time of the
+  autopilot's components per period.
+* ``replay``: the periods a flight's autopilot received (its ``autopilot-hil.tlog``) fed again,
+  without sockets, to a fresh autopilot: CPU per period of decode + step + encode alone, and the
+  component breakdown with ``--profile``.
+
+    python tools/bench_autopilot.py live --feedback full --duration 20 [--profile]
+    python tools/bench_autopilot.py replay LOG_DIR [--feedback full] [--profile]
+
+The machine is shared: compare figures of one run, and read the load average printed with them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import os
+import pstats
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+COMPONENTS = {
+    # label: (file suffix, function name) whose cumulative time is that component's
+    "receive + decode (transport.recv, HilClient.poll)": ("autopilot/hil_client.py", "poll"),
+    "estimator (Estimator.update)": ("autopilot/estimator.py", "update"),
+    "  nav EKF predict": ("autopilot/nav_ekf.py", "predict"),
+    "  nav EKF fuse_baro": ("autopilot/nav_ekf.py", "fuse_baro"),
+    "  nav EKF fuse_gps": ("autopilot/nav_ekf.py", "fuse_gps"),
+    "  nav EKF fuse_mag_heading": ("autopilot/nav_ekf.py", "fuse_mag_heading"),
+    "  modal KF step": ("autopilot/modal_kf.py", "step"),
+    "estimator.applied (actuator model)": ("autopilot/estimator.py", "applied"),
+    "measurement from truth (MeasurementBuilder.build)": ("autopilot/measure.py", "build"),
+    "guidance/modes (FlightManager.targets)": ("autopilot/flight.py", "targets"),
+    "control law (Controller.update)": ("autopilot/control.py", "update"),
+    "  schedule lookup (GainSchedule.at)": ("autopilot/schedule.py", "at"),
+    "encode + send (HilClient.send_controls)": ("autopilot/hil_client.py", "send_controls"),
+    "log (AutopilotLog.append)": ("autopilot/log.py", "append"),
+    "step total (Autopilot.step)": ("autopilot/main.py", "step"),
+    "GCS services (VehicleServices.update)": ("hale_sitl/mavlink/vehicle.py", "update"),
+}
+
+
+def load_average() -> list:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def gains_path() -> Path:
+    from hale_sitl.analysis.schedule import cached_schedule
+    from hale_sitl.cli_fly import DEFAULT_SPEEDS
+    from hale_sitl.model.model import FlexibleAircraft
+
+    return cached_schedule(FlexibleAircraft.from_file(), DEFAULT_SPEEDS, 18000.0)
+
+
+def breakdown(prof: cProfile.Profile, periods: int) -> dict:
+    """Cumulative time [us per period] of each component (cProfile's own overhead included: read
+    the shares, the absolute CPU is the un-profiled run's)."""
+    st = pstats.Stats(prof)
+    out = {}
+    for label, (suffix, name) in COMPONENTS.items():
+        total = 0.0
+        for (fname, _line, func), (_cc, _nc, _tt, ct, _callers) in st.stats.items():
+            if func == name and fname.replace(os.sep, "/").endswith(suffix):
+                total += ct
+        out[label] = round(total / max(periods, 1) * 1e6, 1)
+    return out
+
+
+def live(args) -> dict:
+    """Plant subprocess (lockstep, UDP loopback) + the autopilot in this process."""
+    import autopilot.main as apm
+
+    gains = Path(args.gains) if args.gains else gains_path()
+    with tempfile.TemporaryDirectory() as d:
+        log_dir = Path(args.log_dir) if args.log_dir else Path(d)
+        log_dir.mkdir(parents=True, exist_ok=True)
+        ready = log_dir / "plant-ready.json"
+        ready.unlink(missing_ok=True)
+        plant_cmd = [sys.executable, "-m", "hale_sitl.cli", "plant", "--hil", "udpin:127.0.0.1:0", "--lockstep",
+                     "--ready-file", str(ready), "--log-dir", str(log_dir), "--speed", "50.0", "--altitude",
+                     "18000.0", "--seed", str(args.seed), "--duration", repr(args.duration)]
+        if args.feedback == "estimated":
+            plant_cmd.append("--no-truth")
+        if args.perturb:
+            plant_cmd += ["--perturb", args.perturb]
+        plant = subprocess.Popen(plant_cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, cwd=ROOT)
+        try:
+            while not ready.exists():
+                if plant.poll() is not None:
+                    raise SystemExit(f"plant exited {plant.returncode}")
+                time.sleep(0.05)
+            port = json.loads(ready.read_text())["hil"].rsplit(":", 1)[1]
+            argv = ["--hil", f"udpout:127.0.0.1:{port}", "--gains", str(gains), "--feedback", args.feedback,
+                    "--mode", "CRUISE", "--log-dir", str(log_dir), "--airspeed", "50.0", "--no-gcs",
+                    "--duration", repr(args.duration)]
+            a = apm.build_parser().parse_args(argv)
+            ap = apm.Autopilot(a, apm.GainSchedule.load(gains), log_dir)
+            marks = []  # (steps, cpu, wall) at each step
+            step = ap.step
+
+            def timed_step(fr):
+                step(fr)
+                marks.append((time.process_time(), time.perf_counter()))
+
+            ap.step = timed_step
+            prof = cProfile.Profile(time.process_time) if args.profile else None  # CPU, not the waits
+            warm = int(args.warmup_s * 250)
+            if prof is not None:
+                # profile only the steady part: enable after the warm-up steps
+                def prof_step(fr, _inner=timed_step):
+                    if len(marks) == warm:
+                        prof.enable()
+                    _inner(fr)
+
+                ap.step = prof_step
+            import threading
+
+            def watch():  # the plant ends the run (its duration): stop the autopilot then
+                plant.wait()
+                ap.stop_reason = ap.stop_reason or "plant exited"
+
+            threading.Thread(target=watch, daemon=True).start()
+            try:
+                ap.run()
+            finally:
+                if prof is not None:
+                    prof.disable()
+                ap.close()
+            plant.wait(timeout=60)
+        finally:
+            if plant.poll() is None:
+                plant.terminate()
+                plant.wait()
+        summary = json.loads((log_dir / "plant-summary.json").read_text()) if (log_dir / "plant-summary.json").exists() else {}
+    n = len(marks) - warm - 1
+    out = {"feedback": args.feedback, "periods_measured": n, "load": load_average(),
+           "plant_real_time_factor": summary.get("real_time_factor")}
+    if n > 0:
+        (c0, w0), (c1, w1) = marks[warm], marks[-1]
+        out["autopilot_cpu_us_per_period"] = round((c1 - c0) / n * 1e6, 1)
+        out["wall_us_per_period"] = round((w1 - w0) / n * 1e6, 1)
+        out["steady_real_time_factor"] = round(n / 250.0 / (w1 - w0), 2)
+        if prof is not None:
+            out["profile_us_per_period (cProfile, inflated)"] = breakdown(prof, n)
+            if args.pstats:
+                prof.dump_stats(args.pstats)
+    return out
+
+
+# ------------------------------------------------------------------ replay
+_AUTOPILOT_SENDS = ("HIL_ACTUATOR_CONTROLS", "COMMAND_LONG", "HEARTBEAT")
+"""What the autopilot's end of a HIL tlog holds that it sent (and heartbeats, of either side, which
+only count): left out of a replay."""
+
+
+def tlog_periods(path) -> list[bytes]:
+    """The plant's datagrams of a flight from the autopilot's HIL tlog: the frames it received,
+    one ``bytes`` per sensor period (everything up to and including each HIL_SENSOR)."""
+    from hale_sitl.mavlink.framing import FrameParser, LinkCounters
+
+    data = Path(path).read_bytes()
+    parser = FrameParser(LinkCounters())
+    periods, current, i = [], [], 0
+    while i + 8 + 3 <= len(data):
+        j = i + 8
+        if data[j] == 0xFD:
+            n = 10 + data[j + 1] + 2 + (13 if data[j + 2] & 1 else 0)
+        else:
+            n = 6 + data[j + 1] + 2
+        frame = data[j:j + n]
+        i = j + n
+        msgs = parser.feed(frame)
+        if not msgs:
+            continue
+        kind = msgs[0][0].get_type()
+        if kind in _AUTOPILOT_SENDS:
+            continue
+        current.append(frame)
+        if kind == "HIL_SENSOR":
+            periods.append(b"".join(current))
+            current = []
+    return periods
+
+
+class ReplayTransport:
+    """Stands for the autopilot's HIL transport: each ``recv`` parses the next recorded period's
+    datagram (the framing and decoding of the real link); ``send`` packs and keeps what is sent."""
+
+    def __init__(self, periods, system_id=1, component_id=1) -> None:
+        from pymavlink.dialects.v20 import common as M
+
+        from hale_sitl.mavlink.framing import FrameParser, LinkCounters
+
+        self.counters = LinkCounters()
+        self._parser = FrameParser(self.counters)
+        self._periods = iter(periods)
+        self._mav = M.MAVLink(self, srcSystem=system_id, srcComponent=component_id)
+        self.sent: list[bytes] = []
+        self.time_s = 0.0
+
+    def write(self, packet) -> None:  # pymavlink's file API
+        self.sent.append(bytes(packet))
+
+    def send(self, msg, time_s=None, peer=None) -> None:
+        self._mav.send(msg)
+
+    def recv(self, timeout_s=0.0, time_s=None, max_messages=4096) -> list:
+        data = next(self._periods, None)
+        return [] if data is None else [m for m, _ in self._parser.feed(data)]
+
+    def close(self) -> None:
+        pass
+
+
+def replay_autopilot(package, periods, gains, feedback: str, log_dir, timer=None) -> list[bytes]:
+    """Fly ``package``'s autopilot (``autopilot``, or a copy of it) through the recorded periods
+    without sockets; returns every frame it sent (HIL_ACTUATOR_CONTROLS and the rest), in order.
+    ``timer(n_steps)`` is called after each step when given."""
+    import importlib
+
+    apm = importlib.import_module(f"{package}.main")
+    argv = ["--hil", "udpout:127.0.0.1:9", "--gains", str(gains), "--feedback", feedback, "--mode", "CRUISE",
+            "--log-dir", str(log_dir), "--airspeed", "50.0", "--no-gcs"]
+    args = apm.build_parser().parse_args(argv)
+    ap = apm.Autopilot(args, apm.GainSchedule.load(gains), Path(log_dir))
+    ap.hil.transport.close()
+    fake = ReplayTransport(periods)
+    ap.hil.transport = fake
+    n = 0
+    try:
+        for _ in range(len(periods)):
+            for fr in ap.hil.poll(0.0, armed=ap.flight.armed):
+                ap._last_time_usec = fr.time_usec
+                ap.step(fr)
+                n += 1
+                if timer is not None:
+                    timer(n)
+    finally:
+        ap.close()
+    return fake.sent
+
+
+def replay(args) -> dict:
+    import io
+    import time as _time
+
+    periods = tlog_periods(Path(args.log_dir) / "autopilot-hil.tlog")
+    gains = Path(args.gains) if args.gains else gains_path()
+    warm = int(args.warmup_s * 250)
+    out = {"feedback": args.feedback, "periods": len(periods), "load": load_average()}
+    for package in args.packages.split(","):
+        marks = []
+        with tempfile.TemporaryDirectory() as d:
+            prof = cProfile.Profile(_time.process_time) if args.profile else None
+
+            def timer(n):
+                if n == warm and prof is not None:
+                    prof.enable()
+                marks.append(_time.process_time())
+
+            try:
+                replay_autopilot(package, periods, gains, args.feedback, d, timer)
+            finally:
+                if prof is not None:
+                    prof.disable()
+        n = len(marks) - warm - 1
+        res = {"cpu_us_per_period": round((marks[-1] - marks[warm]) / n * 1e6, 1) if n > 0 else None}
+        if prof is not None:
+            res["profile_us_per_period (cProfile, inflated)"] = breakdown(prof, n)
+            if args.pstats:
+                prof.dump_stats(f"{args.pstats}.{package}")
+        out[package] = res
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    lv = sub.add_parser("live", help="plant over UDP + the autopilot in this process")
+    lv.add_argument("--feedback", choices=("full", "rigid", "estimated"), default="full")
+    lv.add_argument("--duration", type=float, default=20.0, help="simulated seconds (20)")
+    lv.add_argument("--warmup-s", type=float, default=3.0, help="simulated seconds not measured at the start (3)")
+    lv.add_argument("--seed", type=int, default=0)
+    lv.add_argument("--perturb", default=None)
+    lv.add_argument("--gains", default=None)
+    lv.add_argument("--log-dir", default=None, help="keep the logs here (default: a temporary folder)")
+    lv.add_argument("--profile", action="store_true", help="cProfile the steady part, breakdown per component")
+    lv.add_argument("--pstats", default=None, help="write the cProfile statistics to this file")
+    rp = sub.add_parser("replay", help="a recorded flight's periods fed again to the autopilot, no sockets")
+    rp.add_argument("log_dir", help="a flight's log folder (its autopilot-hil.tlog)")
+    rp.add_argument("--feedback", choices=("full", "rigid", "estimated"), default="full")
+    rp.add_argument("--warmup-s", type=float, default=3.0)
+    rp.add_argument("--gains", default=None)
+    rp.add_argument("--packages", default="autopilot",
+                    help="comma-separated autopilot packages to time (e.g. autopilot,tests.test_autopilot_speed_reference)")
+    rp.add_argument("--profile", action="store_true")
+    rp.add_argument("--pstats", default=None)
+    args = p.parse_args(argv)
+    if args.cmd == "live":
+        res = live(args)
+    else:
+        res = replay(args)
+    print(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
