@@ -96,6 +96,7 @@ class Estimator:
         self.i_X, self.i_Y, self.i_Z = ix("X"), ix("Y"), ix("Z")
         self.i_phi, self.i_theta, self.i_psi = ix("phi"), ix("theta"), ix("psi")
         self.i_uvw = np.array([ix("u"), ix("v"), ix("w")])
+        self._i_pos_att = np.array([self.i_X, self.i_Y, self.i_Z, self.i_phi, self.i_theta, self.i_psi])
         self.n_wing = len(est.wing_channels)
         self.y = np.full(len(est.measurement_names), np.nan)
         self.frame: LocalFrame | None = None
@@ -172,10 +173,8 @@ class Estimator:
         self._n += 1
         # the aircraft filter
         y = self.y
-        phi, theta, psi = nav.euler_rad
-        y[0], y[1] = phi, theta
-        y[2:5] = nav.omega_b_rad_s
-        y[5:8] = imu.accel_b_m_s2
+        euler = nav.euler_rad  # once: the same read-out fills y and z
+        y[:8] = (euler[0], euler[1], *nav.omega_b_rad_s.tolist(), *imu.accel_b_m_s2)
         y[8] = tas
         if wing is not None and len(wing) == self.n_wing:
             y[N_RIGID_MEAS:] = wing
@@ -188,19 +187,18 @@ class Estimator:
         z[self.z_index] += e[:self.n_model]
         v_air_b = z[self.i_uvw]
         self.airspeed_m_s = float(math.sqrt(v_air_b @ v_air_b))
-        C = nav.C_nb
-        v_ned = nav.vel_ned_m_s
+        C = nav._C  # read only here (nav.C_nb is its copy)
         if self.gps_ok:
             a = min(1.0, self.schedule.estimator.dt_s / WIND_TAU_S) if self._n > 1 else 1.0
-            self.wind_ned_m_s += a * ((v_ned - C @ v_air_b) - self.wind_ned_m_s)
+            self.wind_ned_m_s += a * ((nav._v - C @ v_air_b) - self.wind_ned_m_s)
         else:  # dead reckoning: air velocity + the wind held
             nav.fuse_air_velocity(C @ v_air_b + self.wind_ned_m_s)
-        pos = nav.pos_ned_m
-        z[self.i_X], z[self.i_Y], z[self.i_Z] = pos
-        z[self.i_phi], z[self.i_theta], z[self.i_psi] = nav.euler_rad
+            euler = nav.euler_rad  # the fusion moved the attitude
+        pos = nav._p.tolist()
+        z[self._i_pos_att] = (*pos, *euler)
         self.z = z
         return Measurement(time_s=t, z=z, airspeed_m_s=self.airspeed_m_s, alt_m=nav.alt_m,
-                           north_m=float(pos[0]), east_m=float(pos[1]))
+                           north_m=pos[0], east_m=pos[1])
 
     # ------------------------------------------------------------------
     def state_record(self, imu):

@@ -36,6 +36,13 @@ class AutopilotLog:
     def append(self, row) -> None:
         self._chunks.append(row)
 
+    def slot(self):
+        """The next row's buffer (a view) to fill in place before :meth:`commit` (no row array built)."""
+        return self._chunks.slot()
+
+    def commit(self) -> None:
+        self._chunks.commit()
+
     def flush(self) -> None:
         self._chunks.flush()
 

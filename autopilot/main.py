@@ -400,11 +400,16 @@ class Autopilot:
         self._n_steps += 1
         if self._n_steps % self.log_every:
             return
-        self.log.append(np.concatenate([[t, self.flight.mode, self.flight.armed, m.airspeed_m_s, m.alt_m, m.north_m,
-                                         m.east_m, out.nav_roll_rad, out.nav_pitch_rad, out.nav_heading_rad,
-                                         out.altitude_ref_m, out.airspeed_ref_m_s, out.scheduled_speed_m_s],
-                                        controls, m.z]
-                                       + ([self.estimator.log_values()] if self._log_estimator else [])))
+        row = self.log.slot()  # filled in place: the columns of _columns()
+        row[:_N_HEAD] = (t, self.flight.mode, self.flight.armed, m.airspeed_m_s, m.alt_m, m.north_m, m.east_m,
+                         out.nav_roll_rad, out.nav_pitch_rad, out.nav_heading_rad, out.altitude_ref_m,
+                         out.airspeed_ref_m_s, out.scheduled_speed_m_s)
+        n = _N_HEAD + len(controls)
+        row[_N_HEAD:n] = controls
+        row[n:n + len(m.z)] = m.z
+        if self._log_estimator:
+            row[n + len(m.z):] = self.estimator.log_values()
+        self.log.commit()
 
     def _pace(self, t: float) -> None:
         """Real-time pacing of a lockstep loop: the plant waits for our answer."""
@@ -526,6 +531,8 @@ class Autopilot:
             t.close()
 
 
+_N_HEAD = 13
+"""Scalar columns at the head of the log row (t .. scheduled_speed_m_s of _columns())."""
 _DEFERRED = object()
 """Stands for the estimate's state record in step(), which builds it only when needed."""
 

@@ -45,23 +45,30 @@ class MeasurementBuilder:
                 self.elastic_index.append((i, m.group(1), int(m.group(2)) - 1))
             elif name not in self.rigid_index:
                 raise ValueError(f"gain schedule variable {name!r} is not one the HIL link measures")
+        ri = self.rigid_index
+        self._i_ned = np.array([ri["X"], ri["Y"], ri["Z"]])
+        self._i_euler = np.array([ri["phi"], ri["theta"], ri["psi"]])
+        self._i_uvw = np.array([ri["u"], ri["v"], ri["w"]])
+        self._i_pqr = np.array([ri["p"], ri["q"], ri["r"]])
+        groups: dict = {}  # sample attribute -> (positions in z, mode indices): one copy per attribute
+        for i, attr, k in self.elastic_index:
+            groups.setdefault(attr, ([], []))
+            groups[attr][0].append(i)
+            groups[attr][1].append(k)
+        self._elastic_groups = [(attr, np.array(at), np.array(ks)) for attr, (at, ks) in groups.items()]
         self.n_bending = sum(1 for _, a, _ in self.elastic_index if a == "q_r")
         self.n_torsion = sum(1 for _, a, _ in self.elastic_index if a == "xi_r")
 
     def build(self, time_s: float, state, elastic_sample, frame: LocalFrame) -> Measurement:
         """Measurement from a ground-truth record and an elastic sample (None: zeros)."""
         z = np.zeros(self.n)
-        ri = self.rigid_index
         n, e, d = frame.to_ned(state.lat_deg, state.lon_deg, state.alt_m)
-        z[ri["X"]], z[ri["Y"]], z[ri["Z"]] = n, e, d
-        eul = state.euler_rad
-        z[ri["phi"]], z[ri["theta"]], z[ri["psi"]] = eul[0], eul[1], eul[2]
-        v_b = dcm_body_to_ned(state.quat_wxyz).T @ np.asarray(state.vel_ned_m_s, float)
-        z[ri["u"]], z[ri["v"]], z[ri["w"]] = v_b
-        w = state.omega_b_rad_s
-        z[ri["p"]], z[ri["q"]], z[ri["r"]] = w[0], w[1], w[2]
+        z[self._i_ned] = (n, e, d)
+        z[self._i_euler] = state.euler_rad[:3]
+        z[self._i_uvw] = dcm_body_to_ned(state.quat_wxyz).T @ np.asarray(state.vel_ned_m_s, float)
+        z[self._i_pqr] = state.omega_b_rad_s[:3]
         if elastic_sample is not None:
-            for i, attr, k in self.elastic_index:
-                z[i] = float(getattr(elastic_sample, attr)[k])
+            for attr, at, ks in self._elastic_groups:
+                z[at] = np.asarray(getattr(elastic_sample, attr))[ks]
         return Measurement(time_s=time_s, z=z, airspeed_m_s=float(state.airspeed_true_m_s),
                            alt_m=float(state.alt_m), north_m=n, east_m=e)

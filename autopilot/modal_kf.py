@@ -156,13 +156,17 @@ class ModalFilter:
         e_prior = fp.A_d @ self.e + fp.B_d @ u1
         r = (y - fp.y0) - fp.C @ e_prior - fp.D @ u1
         finite = np.isfinite(r)
-        use = self.mask & finite
-        r_used = np.where(use, r, 0.0)
-        self.e = e_prior + self._K @ r_used
-        self.innovation = np.where(finite, r, 0.0)
-        self._check(time_s, y, np.where(finite, r, 0.0) ** 2 / self._S, finite)
+        r0 = np.where(finite, r, 0.0)  # the innovation, 0 where a reading is missing
+        self.e = e_prior + self._K @ (r0 if self._all_used(finite) else np.where(self.mask & finite, r, 0.0))
+        self.innovation = r0
+        self._check(time_s, y, r0 ** 2 / self._S, finite)
         self.samples += 1
         return self.e
+
+    def _all_used(self, finite: np.ndarray) -> bool:
+        """Every channel in use and finite (the common case: r used as it is).  ``mask`` and
+        ``failed`` change together, in :meth:`_check` only."""
+        return not self.failed and bool(finite.all())
 
     def _check(self, t: float, y: np.ndarray, nis: np.ndarray, finite: np.ndarray) -> None:
         if self._start_s is None:
@@ -173,10 +177,14 @@ class ModalFilter:
         same = (y32 == self._last) & finite
         self._same = np.where(same, self._same + 1, 0)
         self._last = y32
+        settled = t - self._start_s >= SETTLE_S
+        bad = (self._same >= FROZEN_SAMPLES) | ((self.nis > NIS_LIMIT) & settled) if settled else \
+            self._same >= FROZEN_SAMPLES
+        if not self.failed and not bad.any():
+            return  # nothing failed, nothing failing: the loops below have nothing to do
         names = self.s.measurement_names
         changed = False
-        settled = t - self._start_s >= SETTLE_S
-        for i in np.flatnonzero(self.mask & ((self._same >= FROZEN_SAMPLES) | ((self.nis > NIS_LIMIT) & settled))):
+        for i in np.flatnonzero(self.mask & bad):
             why = "stuck (frozen value)" if self._same[i] >= FROZEN_SAMPLES else \
                 f"inconsistent (innovation {math.sqrt(self.nis[i]):.1f} sigma)"
             if self.mask.sum() <= 1:

@@ -57,6 +57,10 @@ BM = slice(13, 16)
 N_STATES = 16
 _I_ATT, _I_VEL, _I_POS, _I_BG = 0, 3, 6, 9
 
+_F_AT = (np.array([3, 3, 4, 4, 5, 5, 6, 7, 8]), np.array([1, 2, 0, 2, 0, 1, 3, 4, 5]))
+"""Entries of the transition matrix F that predict() writes besides the attitude-bias block:
+-[f x] dt (rows VEL, columns ATT) and dt (rows POS, columns VEL)."""
+
 GPS_RESET_TIMEOUT_S = 5.0
 """GPS position/velocity not fused for this long and rejected -> reset to GPS."""
 
@@ -173,6 +177,7 @@ class NavEKF:
         self.P = np.eye(N_STATES)
         self._F = np.eye(N_STATES)
         self._diag = np.arange(N_STATES)
+        self._q_cache: dict = {}  # dt -> process noise of the diagonal (_q_diag)
         self._t_gps_pos_fused = 0.0
         self._t_gps_vel_fused = 0.0
         n = noise
@@ -252,24 +257,30 @@ class NavEKF:
         F = self._F                      # identity outside the blocks set here
         F[ATT, BG] = C * -dt
         fn, fe, fd = f_ned.tolist()
-        # -[f x] dt
-        F[3, 1] = fd * dt
-        F[3, 2] = -fe * dt
-        F[4, 0] = -fd * dt
-        F[4, 2] = fn * dt
-        F[5, 0] = fe * dt
-        F[5, 1] = -fn * dt
-        F[6, 3] = F[7, 4] = F[8, 5] = dt
+        # -[f x] dt, then dp/dv = dt (one write: the entries of _F_AT)
+        F[_F_AT] = (fd * dt, -fe * dt, -fd * dt, fn * dt, fe * dt, -fn * dt, dt, dt, dt)
         P = F @ self.P @ F.T
+        P[self._diag, self._diag] += self._q_diag(dt)  # the diagonal: process noise of this step
+        self.P = 0.5 * (P + P.T)
+
+    def _q_diag(self, dt: float) -> np.ndarray:
+        """Process noise added to the diagonal of P over a step of ``dt`` [s] (cached for the last
+        few steps: a lockstep plant's dt takes a handful of values, its round-off)."""
+        hit = self._q_cache.get(dt)
+        if hit is not None:
+            return hit
         n = self.noise
         q_att = (n.gyro_white_rad_s * dt) ** 2
         q_vel = (n.accel_white_m_s2 ** 2 + n.accel_vibration_m_s2 ** 2) * dt * dt
         q_bg = n.gyro_bias_walk_rad_s2 ** 2 * dt
         q_bb = n.baro_bias_walk_m_s ** 2 * dt
         q_bm = n.mag_bias_walk_gauss_s ** 2 * dt
-        P[self._diag, self._diag] += (q_att, q_att, q_att, q_vel, q_vel, q_vel,
-                                      0.0, 0.0, 0.0, q_bg, q_bg, q_bg, q_bb, q_bm, q_bm, q_bm)
-        self.P = 0.5 * (P + P.T)
+        q = np.array((q_att, q_att, q_att, q_vel, q_vel, q_vel,
+                      0.0, 0.0, 0.0, q_bg, q_bg, q_bg, q_bb, q_bm, q_bm, q_bm))
+        if len(self._q_cache) >= 16:
+            self._q_cache.clear()
+        self._q_cache[dt] = q
+        return q
 
     # ---------------------------------------------------------------- fusion
     def _fuse_scalar(self, h, y: float, R: float, dx: np.ndarray) -> None:
