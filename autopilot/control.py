@@ -167,6 +167,7 @@ class Controller:
         self.scale = np.asarray(schedule.input_scale, float)
         self.lower = np.asarray(schedule.lower, float)
         self.upper = np.asarray(schedule.upper, float)
+        self._lower, self._upper = self.lower.tolist(), self.upper.tolist()  # the clip's bounds as floats
         self.weight_n = float(schedule.mass_kg) * G0_M_S2
         self._override = np.array([self.i_X, self.i_Y, self.i_Z, self.i_phi, self.i_theta, self.i_psi,
                                    self.i_u, self.i_w, self.i_p, self.i_q, self.i_r])
@@ -277,14 +278,21 @@ class Controller:
         u[THRUST] += thrust_ff + r.int_V
         if not armed:
             u[THRUST] = 0.0
-        c = u / self.scale
-        sat_hi, sat_lo = c >= self.upper, c <= self.lower
-        controls = np.clip(c, self.lower, self.upper)
+        c = (u / self.scale).tolist()
+        lower, upper = self._lower, self._upper
+        sat_hi = [ci >= hi for ci, hi in zip(c, upper)]
+        sat_lo = [ci <= lo for ci, lo in zip(c, lower)]
+        # numpy's clip, element by element: max(x, lo) = x if x > lo or x is NaN, then min(., hi) likewise
+        clipped = []
+        for ci, lo, hi in zip(c, lower, upper):
+            ci = ci if (ci > lo or ci != ci) else lo
+            clipped.append(ci if (ci < hi or ci != ci) else hi)
+        controls = np.array(clipped)
 
         # integrators, frozen while their actuator is saturated their way
         if dt > 0:
             ev = r.V - sigma
-            thrust_sat = bool(np.any(sat_hi[THRUST])) if ev > 0 else bool(np.any(sat_lo[THRUST]))
+            thrust_sat = any(sat_hi[THRUST]) if ev > 0 else any(sat_lo[THRUST])
             if armed and not thrust_sat:
                 r.int_V = _clamp((r.int_V + L.speed_integral_gain * ev * dt,
                                         -L.speed_integral_max_n, L.speed_integral_max_n))
@@ -297,7 +305,7 @@ class Controller:
                 if not elev_sat:
                     r.int_h = _clamp((r.int_h + L.altitude_integral_gain * eh * dt,
                                             -L.altitude_integral_max_rad, L.altitude_integral_max_rad))
-        out = ControlOutput(controls=controls, inputs=u, saturated=sat_hi | sat_lo, nav_roll_rad=r.phi,
+        out = ControlOutput(controls=controls, inputs=u, saturated=np.array([h or lo for h, lo in zip(sat_hi, sat_lo)]), nav_roll_rad=r.phi,
                             nav_pitch_rad=theta_ref, nav_heading_rad=r.psi, altitude_ref_m=r.h,
                             airspeed_ref_m_s=r.V, scheduled_speed_m_s=op.speed_m_s)
         self.last = out
