@@ -278,7 +278,11 @@ def replay(args) -> dict:
                 if prof is not None:
                     prof.disable()
         n = len(marks) - warm - 1
-        res = {"cpu_us_per_period": round((marks[-1] - marks[warm]) / n * 1e6, 1) if n > 0 else None}
+        # per block of 250 periods: the least loaded block says what the code costs on a quiet machine
+        blocks = [(marks[k + 250] - marks[k]) / 250 * 1e6 for k in range(warm, len(marks) - 250, 250)]
+        res = {"cpu_us_per_period": round((marks[-1] - marks[warm]) / n * 1e6, 1) if n > 0 else None,
+               "cpu_us_per_period_best_block": round(min(blocks), 1) if blocks else None,
+               "cpu_us_per_period_median_block": round(sorted(blocks)[len(blocks) // 2], 1) if blocks else None}
         if prof is not None:
             res["profile_us_per_period (cProfile, inflated)"] = breakdown(prof, n)
             if args.pstats:

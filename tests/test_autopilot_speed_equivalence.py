@@ -1,0 +1,189 @@
+"""The faster autopilot step (issue 9) against the autopilot as it was (tests/test_autopilot_speed_reference/,
+a frozen copy of the package before the change: the second implementation), on recorded inputs.
+
+Two flights of the plant with the bundled autopilot (full feedback, and estimated feedback on the
+sensors alone) are recorded once; the plant's datagrams of every period (the autopilot's HIL tlog)
+are then fed, without sockets, to the new autopilot and to the frozen one.  Everything they send
+(HIL_ACTUATOR_CONTROLS every period, heartbeats, rate requests: the bytes) and their logs must agree
+bit for bit, in full, rigid and estimated feedback.  Pieces with paths a flight does not take (a
+stuck or missing sensor, NaN and infinite commands) are compared directly.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as M
+
+from autopilot import hil_client
+from autopilot.modal_kf import ModalFilter
+from autopilot.schedule import GainSchedule
+from hale_sitl.mavlink import channels, fastcodec
+from hale_sitl.mavlink.framing import FrameParser, LinkCounters
+
+from .helpers import bundled_schedule
+from .test_autopilot_speed_reference import modal_kf as ref_modal_kf
+
+ROOT = Path(__file__).resolve().parents[1]
+REFERENCE = "tests.test_autopilot_speed_reference"
+SPEEDS = [40.0, 45.0, 50.0, 55.0, 60.0]
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_autopilot", ROOT / "tools" / "bench_autopilot.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def gains(tmp_path_factory):
+    path = tmp_path_factory.mktemp("gains") / "gains.json"
+    path.write_text(json.dumps(bundled_schedule(SPEEDS, 18000.0)))
+    return path
+
+
+@pytest.fixture(scope="module")
+def recorded(gains, tmp_path_factory):
+    """{feedback: the plant's datagrams, one per period} of two short flights with a perturbation
+    (estimated: past the modal filter's settling time, so its consistency checks run)."""
+    out = {}
+    for feedback, duration in (("full", "6"), ("estimated", "12")):
+        log_dir = tmp_path_factory.mktemp(f"rec-{feedback}")
+        p = subprocess.run([sys.executable, "-m", "hale_sitl.cli", "fly", "--fast", "--no-gcs", "--gains", str(gains),
+                            "--duration", duration, "--perturb", "v=8", "--seed", "5", "--feedback", feedback,
+                            "--log-dir", str(log_dir)], capture_output=True, text=True, timeout=300,
+                           stdin=subprocess.DEVNULL, cwd=ROOT)
+        assert p.returncode == 0, p.stderr[-3000:]
+        out[feedback] = (log_dir, _bench().tlog_periods(log_dir / "autopilot-hil.tlog"))
+    return out
+
+
+def _controls(frames: list[bytes]) -> list:
+    parser = FrameParser(LinkCounters())
+    msgs = [m for f in frames for m, _ in parser.feed(f)]
+    return [(m.time_usec, tuple(m.controls), m.mode, m.flags) for m in msgs if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+
+
+@pytest.mark.parametrize("feedback, recording", [("full", "full"), ("rigid", "full"), ("estimated", "estimated")])
+def test_the_faster_step_sends_and_logs_what_the_frozen_one_does(gains, recorded, feedback, recording, tmp_path):
+    from autopilot.log import read_autopilot_log
+
+    bench = _bench()
+    _log_dir, periods = recorded[recording]
+    assert len(periods) >= 6 * 250
+    sent = {}
+    logs = {}
+    for package in ("autopilot", REFERENCE):
+        d = tmp_path / package
+        d.mkdir()
+        sent[package] = bench.replay_autopilot(package, periods, gains, feedback, d)
+        logs[package] = read_autopilot_log(d)
+    new, ref = sent["autopilot"], sent[REFERENCE]
+    assert len(_controls(ref)) == len(periods)  # one answer per period
+    assert new == ref  # byte for byte: every frame, in order
+    a, b = logs["autopilot"], logs[REFERENCE]
+    assert list(a["columns"]) == list(b["columns"])
+    for name in b["columns"]:
+        assert np.array_equal(a[name], b[name], equal_nan=True), name
+    assert np.ptp(a["cmd_4"]) > 0.01  # the commands moved: the perturbation was flown, not a steady trim
+
+
+def test_the_replay_is_the_flight(recorded, gains, tmp_path):
+    """The harness itself: replaying a recording in its own feedback answers every period with the
+    commands the live autopilot sent (the tlog's HIL_ACTUATOR_CONTROLS)."""
+    bench = _bench()
+    for feedback, (log_dir, periods) in recorded.items():
+        data = (log_dir / "autopilot-hil.tlog").read_bytes()
+        parser = FrameParser(LinkCounters())
+        live, i = [], 0
+        while i + 11 <= len(data):
+            j = i + 8
+            n = 10 + data[j + 1] + 2 + (13 if data[j + 2] & 1 else 0)
+            for m, _ in parser.feed(data[j:j + n]):
+                if m.get_type() == "HIL_ACTUATOR_CONTROLS":
+                    live.append((m.time_usec, tuple(m.controls), m.mode, m.flags))
+            i = j + n
+        d = tmp_path / feedback
+        d.mkdir()
+        replayed = _controls(bench.replay_autopilot("autopilot", periods, gains, feedback, d))
+        assert replayed == live[:len(replayed)] and len(replayed) >= len(live) - 2
+
+
+def test_actuator_values_are_clip_controls():
+    """channels.clip_controls (numpy) and the scalar version of the autopilot's answer agree on
+    random and awkward values: NaN, infinities, signed zeros, the range ends, short and long vectors."""
+    rng = np.random.default_rng(3)
+    awkward = [np.nan, np.inf, -np.inf, -0.0, 0.0, 1.0, -1.0, 1.0 + 1e-16, -1e-300]
+    for n in (0, 1, 7, 16, 19):
+        for _ in range(2000):
+            c = rng.normal(0.0, 1.5, n)
+            for k in rng.integers(0, max(n, 1), 2) if n else ():
+                c[k] = rng.choice(awkward)
+            want = channels.clip_controls(c)
+            got = np.array(hil_client.actuator_values(c))
+            assert got.shape == (16,)
+            assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want)), (c, got, want)
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_payload_packer_frames_are_pymavlinks(signed):
+    """HIL_ACTUATOR_CONTROLS packed from its fields (fastcodec.payload_packer) is the frame pymavlink
+    packs of the same message, signed or not, sequence number and signing timestamp advancing alike."""
+    from hale_sitl.mavlink.signing import passphrase_to_key
+
+    rng = np.random.default_rng(4)
+    pack = fastcodec.payload_packer(M.MAVLink_hil_actuator_controls_message)
+    a, b = M.MAVLink(None, srcSystem=1, srcComponent=1), M.MAVLink(None, srcSystem=1, srcComponent=1)
+    if signed:
+        key = passphrase_to_key("speed")
+        for mav in (a, b):
+            mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = key, True, 1234
+    for k in range(300):
+        t = int(rng.integers(0, 2**40))
+        controls = [float(x) for x in rng.uniform(-1.0, 1.0, 16)]
+        if k % 7 == 0:
+            controls[-3:] = [0.0, 0.0, 0.0]  # trailing zeros are dropped on the wire
+        mode, flags = int(rng.choice([0, 128])), int(rng.integers(0, 2))
+        msg = M.MAVLink_hil_actuator_controls_message(t, controls, mode, flags)
+        want = msg.pack(a)
+        a.seq = (a.seq + 1) % 256
+        got = pack(t, flags, *controls, mode).pack(b)
+        b.seq = (b.seq + 1) % 256
+        assert got == want
+    m = pack(5, 1, *([0.25] * 16), 128).message()
+    assert (m.time_usec, m.flags, m.mode, list(m.controls)) == (5, 1, 128, [0.25] * 16)
+
+
+def test_modal_filter_with_failing_sensors_is_the_frozen_one(gains):
+    """The modal filter's rarer paths (a channel stuck, one missing, one inconsistent: excluded, the
+    gains recomputed for the channels left) give the frozen filter's estimates bit for bit."""
+    sched = GainSchedule.load(gains).estimator
+    new, ref = ModalFilter(sched), ref_modal_kf.ModalFilter(sched)
+    rng = np.random.default_rng(5)
+    m = len(sched.measurement_names)
+    excluded = set()
+    y0 = sched.design(2).y0
+    for k in range(5000):
+        t = k * sched.dt_s
+        y = y0 + rng.normal(0.0, 0.01, m)
+        if 500 <= k < 1500:
+            y[m - 1] = 0.125  # stuck: excluded after 50 samples, back once it varies
+        if k % 97 == 0:
+            y[3] = np.nan  # missing for one sample
+        if 3000 <= k < 3600:
+            y[m - 2] += 100.0 * np.sqrt(ref._S[m - 2])  # inconsistent: a 100-sigma bias (after the settling time)
+        u1 = rng.normal(0.0, 0.01, 7)
+        speed = 50.0 + 3.0 * np.sin(k / 400.0)
+        e_new, e_ref = new.step(t, y, u1, speed).copy(), ref.step(t, y, u1, speed).copy()
+        assert np.array_equal(e_new, e_ref), k
+        assert np.array_equal(new.mask, ref.mask) and new.failed == ref.failed, k
+        assert np.array_equal(new.innovation, ref.innovation) and np.array_equal(new.nis, ref.nis), k
+        excluded |= set(new.failed)
+    assert {m - 1, m - 2} <= excluded  # the stuck and the inconsistent channel were both excluded
