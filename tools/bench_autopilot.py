@@ -239,6 +239,9 @@ def replay_autopilot(package, periods, gains, feedback: str, log_dir, timer=None
     ap = apm.Autopilot(args, apm.GainSchedule.load(gains), Path(log_dir))
     ap.hil.transport.close()
     fake = ReplayTransport(periods)
+    hot = getattr(importlib.import_module(f"{package}.hil_client"), "HotFrameParser", None)
+    if hot is not None:  # the parser HilClient puts on its UDP link
+        fake._parser = hot(fake.counters)
     ap.hil.transport = fake
     n = 0
     try:

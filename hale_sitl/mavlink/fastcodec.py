@@ -227,3 +227,94 @@ def payload_packer(cls):
 
 
 __all__ += ["PayloadMessage", "payload_packer"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Added for the bundled autopilot's receiving end (issue 9): the hot messages decoded into light
+# records instead of pymavlink message objects.  The functions above are unchanged.
+
+def crc_x25(data: bytes) -> int:
+    """MAVLink's CRC-16/MCRF4XX of ``data`` (what pymavlink's ``x25crc(data).crc`` gives)."""
+    return _crc(data)
+
+
+class LightMessage:
+    """A received :data:`HOT_MESSAGES` message as a plain record: the fields pymavlink's ``decode``
+    sets (arrays as lists, char fields as pymavlink's ``str``), ``get_type``/``get_msgId`` and the
+    header's ids, without pymavlink's message object (its header object, field bookkeeping)."""
+
+    _type = ""
+    _msg_id = -1
+
+    def get_type(self) -> str:
+        return self._type
+
+    def get_msgId(self) -> int:  # noqa: N802 -- pymavlink's names
+        return self._msg_id
+
+    def get_srcSystem(self) -> int:  # noqa: N802
+        return self._frame[5]
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self._frame[6]
+
+    def get_seq(self) -> int:
+        return self._frame[4]
+
+    def get_msgbuf(self) -> bytearray:
+        return bytearray(self._frame)
+
+    def get_signed(self) -> bool:
+        return bool(self._frame[2] & mavlink.MAVLINK_IFLAG_SIGNED)
+
+
+def _char_field(raw: bytes) -> str:
+    """pymavlink's ``str`` of a char field (its message constructors' conversion)."""
+    return raw.rstrip(b"\x00").split(b"\x00", 1)[0].decode("ascii", errors="replace")
+
+
+def _light_maker(layout: _Layout):
+    """A generated ``make(wire_tuple, frame) -> LightMessage subclass instance`` for ``layout``."""
+    cls = type(f"Light_{layout.name}", (LightMessage,), {"_type": layout.name, "_msg_id": layout.msg_id})
+    lines = ["def make(t, frame):", "    m = new(C)", "    m._frame = frame"]
+    for name, (at, width, is_array, is_char) in zip(layout.cls.fieldnames, layout._unpack_plan):
+        if is_array:
+            lines.append(f"    m.{name} = list(t[{at}:{at + width}])")
+        elif is_char:
+            lines.append(f"    m._{name}_raw = t[{at}].rstrip(b'\\x00')")
+            lines.append(f"    m.{name} = char(t[{at}])")
+        else:
+            lines.append(f"    m.{name} = t[{at}]")
+    lines.append("    return m")
+    ns = {"new": object.__new__, "C": cls, "char": _char_field}
+    exec("\n".join(lines) + "\n", ns)  # noqa: S102 -- generated from the dialect
+    return ns["make"]
+
+
+_LIGHT = {mid: _light_maker(layout) for mid, layout in _LAYOUTS.items()}
+
+
+def decode_frame_light(frame: bytes):
+    """A checked MAVLink 2 frame of a :data:`HOT_MESSAGES` type -> its :class:`LightMessage` (the
+    field values :func:`decode_frame` gives), or None for any other frame.  The CRC and signature
+    are the caller's to check."""
+    if len(frame) < 12 or frame[0] != 253:
+        return None
+    mid = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+    layout = _LAYOUTS.get(mid)
+    if layout is None:
+        return None
+    size = layout.struct.size
+    body = frame[10:10 + frame[1]]
+    if len(body) < size:
+        body = body + bytes(size - len(body))  # MAVLink 2 trailing zeros
+    return _LIGHT[mid](layout.struct.unpack(body[:size]), frame)
+
+
+def crc_extra(msg_id: int) -> int | None:
+    """The CRC extra of a :data:`HOT_MESSAGES` message id (None for the others)."""
+    layout = _LAYOUTS.get(msg_id)
+    return None if layout is None else layout.crc_extra
+
+
+__all__ += ["LightMessage", "crc_extra", "crc_x25", "decode_frame_light"]
