@@ -15,6 +15,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from pymavlink.dialects.v20 import common as M
 
 from hale_sitl.mavlink import channels, codec, elastic, fastcodec, wingsens
@@ -180,7 +182,9 @@ class HilClient:
                         continue
                     self._wing = (msg.time_usec, lay, values)
                     continue
-                sample = self._decoder.feed(msg)
+                sample = self._elastic_one_chunk(msg)
+                if sample is None:
+                    sample = self._decoder.feed(msg)
                 if sample is not None:
                     self.elastic = sample
             elif kind == "HIL_GPS":
@@ -209,6 +213,22 @@ class HilClient:
             elif kind == "HEARTBEAT":
                 self.plant_heartbeats += 1
         return frames
+
+    def _elastic_one_chunk(self, msg):
+        """The ElasticSample of an ELASTIC message that holds a whole sample (the usual layout, 58
+        floats or fewer), as ``ElasticDecoder.feed`` would give it, without its chunk bookkeeping;
+        None for anything else (a chunk of a longer sample, another name, chunks pending), which
+        then goes to the decoder."""
+        if msg.array_id != 0 or self._decoder._chunks:
+            return None
+        name = msg.name.decode("ascii", "replace") if isinstance(msg.name, bytes) else msg.name
+        if name.rstrip("\x00") != elastic.ELASTIC_NAME:
+            return None
+        data = msg.data
+        if len(elastic.ELASTIC_HEADER) + 4 * (int(round(data[0])) + int(round(data[1]))) > elastic.FLOATS_PER_MESSAGE:
+            return None
+        self._decoder._time_usec = msg.time_usec  # as feed leaves it
+        return elastic.unpack_elastic(np.array(data, dtype=float), msg.time_usec * 1e-6)
 
     def send_controls(self, time_usec: int, controls, *, armed: bool = True) -> None:
         """HIL_ACTUATOR_CONTROLS answering the HIL_SENSOR of ``time_usec`` (lockstep flag)."""

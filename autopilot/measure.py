@@ -29,6 +29,15 @@ def dcm_body_to_ned(quat_wxyz) -> np.ndarray:
     ])
 
 
+def _as_slice(positions):
+    """A slice for consecutive increasing positions (a view, cheaper than fancy indexing), else the
+    index array."""
+    p = [int(i) for i in positions]
+    if p and p == list(range(p[0], p[0] + len(p))):
+        return slice(p[0], p[0] + len(p))
+    return np.array(p)
+
+
 class MeasurementBuilder:
     """Fill z in the order of ``schedule.measured_names``."""
 
@@ -46,16 +55,16 @@ class MeasurementBuilder:
             elif name not in self.rigid_index:
                 raise ValueError(f"gain schedule variable {name!r} is not one the HIL link measures")
         ri = self.rigid_index
-        self._i_ned = np.array([ri["X"], ri["Y"], ri["Z"]])
-        self._i_euler = np.array([ri["phi"], ri["theta"], ri["psi"]])
-        self._i_uvw = np.array([ri["u"], ri["v"], ri["w"]])
-        self._i_pqr = np.array([ri["p"], ri["q"], ri["r"]])
+        self._i_ned = _as_slice([ri["X"], ri["Y"], ri["Z"]])
+        self._i_euler = _as_slice([ri["phi"], ri["theta"], ri["psi"]])
+        self._i_uvw = _as_slice([ri["u"], ri["v"], ri["w"]])
+        self._i_pqr = _as_slice([ri["p"], ri["q"], ri["r"]])
         groups: dict = {}  # sample attribute -> (positions in z, mode indices): one copy per attribute
         for i, attr, k in self.elastic_index:
             groups.setdefault(attr, ([], []))
             groups[attr][0].append(i)
             groups[attr][1].append(k)
-        self._elastic_groups = [(attr, np.array(at), np.array(ks)) for attr, (at, ks) in groups.items()]
+        self._elastic_groups = [(attr, _as_slice(at), _as_slice(ks), len(ks)) for attr, (at, ks) in groups.items()]
         self.n_bending = sum(1 for _, a, _ in self.elastic_index if a == "q_r")
         self.n_torsion = sum(1 for _, a, _ in self.elastic_index if a == "xi_r")
 
@@ -68,7 +77,10 @@ class MeasurementBuilder:
         z[self._i_uvw] = dcm_body_to_ned(state.quat_wxyz).T @ np.asarray(state.vel_ned_m_s, float)
         z[self._i_pqr] = state.omega_b_rad_s[:3]
         if elastic_sample is not None:
-            for attr, at, ks in self._elastic_groups:
-                z[at] = np.asarray(getattr(elastic_sample, attr))[ks]
+            for attr, at, ks, n_need in self._elastic_groups:
+                v = np.asarray(getattr(elastic_sample, attr))[ks]
+                if len(v) != n_need:  # a slice would not raise, nor must a short sample broadcast
+                    raise IndexError(f"elastic sample {attr} has {len(v)} of the {n_need} modes the gains need")
+                z[at] = v
         return Measurement(time_s=time_s, z=z, airspeed_m_s=float(state.airspeed_true_m_s),
                            alt_m=float(state.alt_m), north_m=n, east_m=e)
