@@ -117,6 +117,9 @@ class Estimator:
         rate = np.array([schedule.actuator_rates_per_s[0]] * 4 + [schedule.actuator_rates_per_s[1]] * 3)
         self._act_k = np.where(tau > 0, -np.expm1(-dt / np.maximum(tau, 1e-300)), 1.0)
         self._act_dmax = rate * scale * dt
+        self._act_dmin = -self._act_dmax
+        if not np.all(self._act_dmax > 0):
+            raise ValueError(f"{schedule.source}: actuator rate limits must be > 0")
         self._u_act = None
 
     # ------------------------------------------------------------------
@@ -132,7 +135,8 @@ class Estimator:
         u0 = self.schedule.at(v).u0
         if self._u_act is None:
             self._u_act = np.array(u0, dtype=float)  # the plant starts at its trim
-        self._u_act += np.clip(self._act_k * (c - self._u_act), -self._act_dmax, self._act_dmax)
+        # numpy's clip to +-dmax as two ufuncs (dmax > 0: no signed-zero bound, the same values)
+        self._u_act += np.minimum(np.maximum(self._act_k * (c - self._u_act), self._act_dmin), self._act_dmax)
         self.u1 = self._u_act - u0
 
     def _airspeed(self, imu) -> float:

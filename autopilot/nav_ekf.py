@@ -288,15 +288,22 @@ class NavEKF:
 
         K = P h / S, S = h P h + R, P <- P - (P h)(P h)^T / S: exactly
         symmetric, and for the optimal K equal to the Joseph form at a fraction
-        of the cost.  ``h`` is a state index (H = unit row, the common case) or
-        a full row.  ``y`` is the innovation about the nominal state; the
-        correction dx of earlier scalars of the same sample is taken off first.
+        of the cost.  ``h`` is a state index (H = unit row, the common case), a
+        pair (i, j) of indices (H = unit row i - unit row j: the same sums as the
+        full row's products, whose other terms are exact zeros) or a full row.
+        ``y`` is the innovation about the nominal state; the correction dx of
+        earlier scalars of the same sample is taken off first.
         """
         P = self.P
         if isinstance(h, int):
             Ph = P[:, h].copy()
             S = float(Ph[h]) + R
             hdx = float(dx[h])
+        elif isinstance(h, tuple):
+            i, j = h
+            Ph = P[:, i] - P[:, j]
+            S = float(Ph[i] - Ph[j]) + R
+            hdx = float(dx[i] - dx[j])
         else:
             Ph = P @ h
             S = float(h @ Ph) + R
@@ -372,9 +379,6 @@ class NavEKF:
         Returns the test ratio (> 1: rejected).
         """
         y = float(baro_alt_m) - (self._home_alt - self._p[2] + self._bb)
-        h = np.zeros(N_STATES)
-        h[POS.start + 2] = -1.0
-        h[BB] = 1.0
         R = self.noise.baro_m ** 2
         d = POS.start + 2
         S = self.P[d, d] + self.P[BB, BB] - 2.0 * self.P[d, BB] + R
@@ -383,7 +387,7 @@ class NavEKF:
             self.rejected["baro"] += 1
             return ratio
         dx = np.zeros(N_STATES)
-        self._fuse_scalar(h, y, R, dx)
+        self._fuse_scalar((BB, d), y, R, dx)  # H = +1 on db_baro, -1 on dp_D
         self._inject(dx)
         return ratio
 

@@ -12,7 +12,15 @@ Two measurements:
   component breakdown with ``--profile``.
 
     python tools/bench_autopilot.py live --feedback full --duration 20 [--profile]
-    python tools/bench_autopilot.py replay LOG_DIR [--feedback full] [--profile]
+    hale-sitl fly --fast --no-gcs --duration 20 --feedback full --log-dir /tmp/rec   # a recording
+    python tools/bench_autopilot.py replay /tmp/rec --feedback full [--profile] \
+        [--packages autopilot,tests.test_autopilot_speed_reference]
+
+``--packages`` times several copies of the autopilot on the same recording, alternated: the
+package ``autopilot`` and the frozen copy of it as it was before issue 9's changes
+(tests/test_autopilot_speed_reference) give the before/after of one session.  With ``--profile``
+the breakdown is given as cProfile measured it (inflated by its per-call overhead) and scaled to
+the un-profiled median CPU per period (each component's share times that).
 
 The machine is shared: compare figures of one run, and read the load average printed with them.
 """
@@ -258,39 +266,54 @@ def replay_autopilot(package, periods, gains, feedback: str, log_dir, timer=None
 
 
 def replay(args) -> dict:
-    import io
+    """CPU per period of each package's autopilot on the recorded periods (``--repeats`` runs,
+    alternating the packages), and with ``--profile`` each component's share from one cProfile
+    run, also scaled to the un-profiled median (us per period: what the component costs)."""
     import time as _time
 
     periods = tlog_periods(Path(args.log_dir) / "autopilot-hil.tlog")
     gains = Path(args.gains) if args.gains else gains_path()
     warm = int(args.warmup_s * 250)
-    out = {"feedback": args.feedback, "periods": len(periods), "load": load_average()}
-    for package in args.packages.split(","):
+    packages = args.packages.split(",")
+    out = {"feedback": args.feedback, "periods": len(periods), "load_before": load_average()}
+    blocks = {p: [] for p in packages}  # CPU per period of each block of 250 periods, every run
+
+    def run(package, prof=None):
         marks = []
+
+        def timer(n):
+            if n == warm and prof is not None:
+                prof.enable()
+            marks.append(_time.process_time())
+
         with tempfile.TemporaryDirectory() as d:
-            prof = cProfile.Profile(_time.process_time) if args.profile else None
-
-            def timer(n):
-                if n == warm and prof is not None:
-                    prof.enable()
-                marks.append(_time.process_time())
-
             try:
                 replay_autopilot(package, periods, gains, args.feedback, d, timer)
             finally:
                 if prof is not None:
                     prof.disable()
-        n = len(marks) - warm - 1
-        # per block of 250 periods: the least loaded block says what the code costs on a quiet machine
-        blocks = [(marks[k + 250] - marks[k]) / 250 * 1e6 for k in range(warm, len(marks) - 250, 250)]
-        res = {"cpu_us_per_period": round((marks[-1] - marks[warm]) / n * 1e6, 1) if n > 0 else None,
-               "cpu_us_per_period_best_block": round(min(blocks), 1) if blocks else None,
-               "cpu_us_per_period_median_block": round(sorted(blocks)[len(blocks) // 2], 1) if blocks else None}
-        if prof is not None:
-            res["profile_us_per_period (cProfile, inflated)"] = breakdown(prof, n)
+        return marks
+
+    for _ in range(args.repeats):
+        for package in packages:
+            marks = run(package)
+            blocks[package] += [(marks[k + 250] - marks[k]) / 250 * 1e6 for k in range(warm, len(marks) - 250, 250)]
+    for package in packages:
+        b = sorted(blocks[package])
+        res = {"cpu_us_per_period_best_block": round(b[0], 1), "cpu_us_per_period_median_block": round(b[len(b) // 2], 1)}
+        if args.profile:
+            prof = cProfile.Profile(_time.process_time)
+            marks = run(package, prof)
+            n = len(marks) - warm - 1
+            raw = breakdown(prof, n)
+            total = raw["receive + decode (transport.recv, HilClient.poll)"] + raw["step total (Autopilot.step)"]
+            res["profile_us_per_period (cProfile, inflated)"] = raw
+            res["profile_scaled_to_median_us_per_period"] = {
+                k: round(v / total * res["cpu_us_per_period_median_block"], 1) for k, v in raw.items() if total}
             if args.pstats:
                 prof.dump_stats(f"{args.pstats}.{package}")
         out[package] = res
+    out["load_after"] = load_average()
     return out
 
 
@@ -314,7 +337,8 @@ def main(argv=None) -> int:
     rp.add_argument("--gains", default=None)
     rp.add_argument("--packages", default="autopilot",
                     help="comma-separated autopilot packages to time (e.g. autopilot,tests.test_autopilot_speed_reference)")
-    rp.add_argument("--profile", action="store_true")
+    rp.add_argument("--repeats", type=int, default=2, help="un-profiled runs of each package (2)")
+    rp.add_argument("--profile", action="store_true", help="and one cProfile run each: the breakdown per component")
     rp.add_argument("--pstats", default=None)
     args = p.parse_args(argv)
     if args.cmd == "live":
