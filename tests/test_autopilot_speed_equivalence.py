@@ -65,6 +65,30 @@ def recorded(gains, tmp_path_factory):
     return out
 
 
+def _frames(datagram: bytes) -> list[bytes]:
+    """The MAVLink 2 frames of one datagram."""
+    out, i = [], 0
+    while i + 3 <= len(datagram):
+        n = 10 + datagram[i + 1] + 2 + (13 if datagram[i + 2] & 1 else 0)
+        out.append(datagram[i:i + n])
+        i += n
+    return out
+
+
+def _without(periods: list[bytes], drop, first: int, last: int) -> list[bytes]:
+    """The periods with the frames ``drop(frame)`` says to drop left out of periods first..last-1."""
+    return [b"".join(f for f in _frames(d) if not (first <= k < last and drop(f))) for k, d in enumerate(periods)]
+
+
+def _is_gps(frame: bytes) -> bool:
+    return (frame[7] | frame[8] << 8 | frame[9] << 16) == M.MAVLINK_MSG_ID_HIL_GPS
+
+
+def _is_wingsens(frame: bytes) -> bool:
+    return (frame[7] | frame[8] << 8 | frame[9] << 16) == M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY and \
+        frame[20:30].rstrip(b"\x00") == b"WINGSENS"
+
+
 def _controls(frames: list[bytes]) -> list:
     parser = FrameParser(LinkCounters())
     msgs = [m for f in frames for m, _ in parser.feed(f)]
@@ -93,6 +117,36 @@ def test_the_faster_step_sends_and_logs_what_the_frozen_one_does(gains, recorded
     for name in b["columns"]:
         assert np.array_equal(a[name], b[name], equal_nan=True), name
     assert np.ptp(a["cmd_4"]) > 0.01  # the commands moved: the perturbation was flown, not a steady trim
+
+
+@pytest.mark.parametrize("lost", ["gps", "wing"])
+def test_estimated_feedback_through_lost_sensors_is_the_frozen_one(gains, recorded, lost, tmp_path):
+    """Paths a plain flight does not take: GPS lost for 4 s (dead reckoning on airspeed and wind,
+    then the fix regained) or the wing sensors missing for 2 s (their channels left out of the
+    modal filter's update): the same bytes and logs as the frozen autopilot."""
+    from autopilot.log import read_autopilot_log
+
+    bench = _bench()
+    periods = recorded["estimated"][1]
+    if lost == "gps":
+        periods = _without(periods, _is_gps, 3 * 250, 7 * 250)
+    else:
+        periods = _without(periods, _is_wingsens, 4 * 250, 6 * 250)
+    sent, logs = {}, {}
+    for package in ("autopilot", REFERENCE):
+        d = tmp_path / package
+        d.mkdir()
+        sent[package] = bench.replay_autopilot(package, periods, gains, "estimated", d)
+        logs[package] = read_autopilot_log(d)
+    assert sent["autopilot"] == sent[REFERENCE]
+    a, b = logs["autopilot"], logs[REFERENCE]
+    for name in b["columns"]:
+        assert np.array_equal(a[name], b[name], equal_nan=True), name
+    t = a["t"]
+    if lost == "gps":
+        assert np.any(a["gps_ok"][(t > 5.0) & (t < 7.0)] == 0) and a["gps_ok"][-1] == 1  # lost, then regained
+    else:
+        assert np.all(a["sensors_in_use"] > 0)
 
 
 def test_the_replay_is_the_flight(recorded, gains, tmp_path):
