@@ -15,14 +15,65 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from pymavlink.dialects.v20 import common as M
 
 from hale_sitl.mavlink import channels, codec, elastic, fastcodec, wingsens
+from hale_sitl.mavlink.framing import FrameParser
 from hale_sitl.mavlink.streams import StreamScheduler
 from hale_sitl.mavlink.transport import open_link
 
 ELASTIC_MSG_ID = M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY
 REQUEST_RETRY_S = 0.5
+
+_PACK_ACTUATORS = fastcodec.payload_packer(M.MAVLink_hil_actuator_controls_message)
+"""HIL_ACTUATOR_CONTROLS from its fields in wire order (time_usec, flags, controls[16], mode)."""
+_CHANNEL_LOWER = tuple(0.0 if i in channels.THRUST_CHANNELS else -1.0 for i in range(channels.N_CONTROLS))
+"""Lower end of each channel's range (thrust 0..1, the others -1..1): channels.clip_controls's."""
+
+
+def actuator_values(controls) -> list[float]:
+    """The 16 channel values HIL_ACTUATOR_CONTROLS carries: ``channels.clip_controls`` (padded with
+    zeros, NaN -> 0, +-inf -> +-1, clipped to each channel's range) in scalar Python, without
+    numpy's per-call overhead (the same comparisons as numpy's clip, max(x, lo) = x > lo ? x : lo
+    then min(., 1) = . < 1 ? . : 1, so the same values, signed zeros included)."""
+    out = []
+    for v, lo in zip(controls.tolist() if hasattr(controls, "tolist") else controls, _CHANNEL_LOWER):
+        v = float(v)
+        if v != v:
+            v = 0.0
+        v = v if v > lo else lo
+        out.append(v if v < 1.0 else 1.0)
+    out.extend([0.0] * (channels.N_CONTROLS - len(out)))
+    return out
+
+
+_SIGNED = M.MAVLINK_IFLAG_SIGNED
+
+
+class HotFrameParser(FrameParser):
+    """The HIL link's frame parser with a short path for the frames of every period.
+
+    A well-formed MAVLink 2 frame of a hot message type (HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION,
+    DEBUG_FLOAT_ARRAY; :data:`hale_sitl.mavlink.fastcodec.HOT_MESSAGES`) whose CRC checks is decoded
+    into a :class:`~hale_sitl.mavlink.fastcodec.LightMessage` (the field values pymavlink's decode
+    gives, without its message object); every other frame, and any frame the short path does not
+    accept as it is (bad CRC, unknown flags, short), goes to :class:`FrameParser`'s own checks, so
+    what is counted and dropped is unchanged."""
+
+    def _check_and_decode(self, frame: bytes):
+        if len(frame) >= 12 and frame[0] == 0xFD:
+            flags = frame[2]
+            extra = fastcodec.crc_extra(frame[7] | (frame[8] << 8) | (frame[9] << 16))
+            if extra is not None and not flags & ~_SIGNED:
+                crc_at = len(frame) - (13 if flags & _SIGNED else 0) - 2
+                if crc_at >= 10 and fastcodec.crc_x25(frame[1:crc_at] + bytes((extra,))) == \
+                        (frame[crc_at] | (frame[crc_at + 1] << 8)):
+                    msg = fastcodec.decode_frame_light(frame)
+                    if msg is not None:
+                        return msg, ""
+        return super()._check_and_decode(frame)
 
 
 @dataclass
@@ -58,6 +109,9 @@ class HilClient:
     def __init__(self, url: str, *, tlog=None, system_id: int = 1, component_id: int = 1,
                  state_rate_hz: float | None = None, elastic_rate_hz: float | None = None) -> None:
         self.transport = open_link(url, system_id=system_id, component_id=component_id, tlog=tlog)
+        if type(getattr(self.transport, "_parser", None)) is FrameParser:
+            # the UDP link's one parser (hale_sitl.mavlink.transport): the hot messages by the short path
+            self.transport._parser = HotFrameParser(self.transport.counters)
         self._heartbeat = StreamScheduler({M.MAVLINK_MSG_ID_HEARTBEAT: 1.0})
         self.requests = {}
         if state_rate_hz:
@@ -128,7 +182,9 @@ class HilClient:
                         continue
                     self._wing = (msg.time_usec, lay, values)
                     continue
-                sample = self._decoder.feed(msg)
+                sample = self._elastic_one_chunk(msg)
+                if sample is None:
+                    sample = self._decoder.feed(msg)
                 if sample is not None:
                     self.elastic = sample
             elif kind == "HIL_GPS":
@@ -158,12 +214,29 @@ class HilClient:
                 self.plant_heartbeats += 1
         return frames
 
+    def _elastic_one_chunk(self, msg):
+        """The ElasticSample of an ELASTIC message that holds a whole sample (the usual layout, 58
+        floats or fewer), as ``ElasticDecoder.feed`` would give it, without its chunk bookkeeping;
+        None for anything else (a chunk of a longer sample, another name, chunks pending), which
+        then goes to the decoder."""
+        if msg.array_id != 0 or self._decoder._chunks:
+            return None
+        name = msg.name.decode("ascii", "replace") if isinstance(msg.name, bytes) else msg.name
+        if name.rstrip("\x00") != elastic.ELASTIC_NAME:
+            return None
+        data = msg.data
+        if len(elastic.ELASTIC_HEADER) + 4 * (int(round(data[0])) + int(round(data[1]))) > elastic.FLOATS_PER_MESSAGE:
+            return None
+        self._decoder._time_usec = msg.time_usec  # as feed leaves it
+        return elastic.unpack_elastic(np.array(data, dtype=float), msg.time_usec * 1e-6)
+
     def send_controls(self, time_usec: int, controls, *, armed: bool = True) -> None:
         """HIL_ACTUATOR_CONTROLS answering the HIL_SENSOR of ``time_usec`` (lockstep flag)."""
         mode = M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
-        # the precompiled framing of hale_sitl.mavlink.fastcodec: pymavlink's bytes, faster
-        self._send(fastcodec.fast(channels.encode_hil_actuator_controls(time_usec * 1e-6, controls, lockstep=True,
-                                                                        mode=mode)))
+        # the fields of channels.encode_hil_actuator_controls(time_usec * 1e-6, controls, lockstep=True, mode=mode),
+        # framed by hale_sitl.mavlink.fastcodec without a pymavlink message object: pymavlink's bytes, faster
+        self._send(_PACK_ACTUATORS(int(round(time_usec * 1e-6 * 1e6)), channels.LOCKSTEP_FLAG,
+                                   *actuator_values(controls), mode))
 
     def close(self) -> None:
         self.transport.close()

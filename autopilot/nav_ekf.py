@@ -57,6 +57,10 @@ BM = slice(13, 16)
 N_STATES = 16
 _I_ATT, _I_VEL, _I_POS, _I_BG = 0, 3, 6, 9
 
+_F_AT = (np.array([3, 3, 4, 4, 5, 5, 6, 7, 8]), np.array([1, 2, 0, 2, 0, 1, 3, 4, 5]))
+"""Entries of the transition matrix F that predict() writes besides the attitude-bias block:
+-[f x] dt (rows VEL, columns ATT) and dt (rows POS, columns VEL)."""
+
 GPS_RESET_TIMEOUT_S = 5.0
 """GPS position/velocity not fused for this long and rejected -> reset to GPS."""
 
@@ -173,6 +177,7 @@ class NavEKF:
         self.P = np.eye(N_STATES)
         self._F = np.eye(N_STATES)
         self._diag = np.arange(N_STATES)
+        self._q_cache: dict = {}  # dt -> process noise of the diagonal (_q_diag)
         self._t_gps_pos_fused = 0.0
         self._t_gps_vel_fused = 0.0
         n = noise
@@ -252,24 +257,30 @@ class NavEKF:
         F = self._F                      # identity outside the blocks set here
         F[ATT, BG] = C * -dt
         fn, fe, fd = f_ned.tolist()
-        # -[f x] dt
-        F[3, 1] = fd * dt
-        F[3, 2] = -fe * dt
-        F[4, 0] = -fd * dt
-        F[4, 2] = fn * dt
-        F[5, 0] = fe * dt
-        F[5, 1] = -fn * dt
-        F[6, 3] = F[7, 4] = F[8, 5] = dt
+        # -[f x] dt, then dp/dv = dt (one write: the entries of _F_AT)
+        F[_F_AT] = (fd * dt, -fe * dt, -fd * dt, fn * dt, fe * dt, -fn * dt, dt, dt, dt)
         P = F @ self.P @ F.T
+        P[self._diag, self._diag] += self._q_diag(dt)  # the diagonal: process noise of this step
+        self.P = 0.5 * (P + P.T)
+
+    def _q_diag(self, dt: float) -> np.ndarray:
+        """Process noise added to the diagonal of P over a step of ``dt`` [s] (cached for the last
+        few steps: a lockstep plant's dt takes a handful of values, its round-off)."""
+        hit = self._q_cache.get(dt)
+        if hit is not None:
+            return hit
         n = self.noise
         q_att = (n.gyro_white_rad_s * dt) ** 2
         q_vel = (n.accel_white_m_s2 ** 2 + n.accel_vibration_m_s2 ** 2) * dt * dt
         q_bg = n.gyro_bias_walk_rad_s2 ** 2 * dt
         q_bb = n.baro_bias_walk_m_s ** 2 * dt
         q_bm = n.mag_bias_walk_gauss_s ** 2 * dt
-        P[self._diag, self._diag] += (q_att, q_att, q_att, q_vel, q_vel, q_vel,
-                                      0.0, 0.0, 0.0, q_bg, q_bg, q_bg, q_bb, q_bm, q_bm, q_bm)
-        self.P = 0.5 * (P + P.T)
+        q = np.array((q_att, q_att, q_att, q_vel, q_vel, q_vel,
+                      0.0, 0.0, 0.0, q_bg, q_bg, q_bg, q_bb, q_bm, q_bm, q_bm))
+        if len(self._q_cache) >= 16:
+            self._q_cache.clear()
+        self._q_cache[dt] = q
+        return q
 
     # ---------------------------------------------------------------- fusion
     def _fuse_scalar(self, h, y: float, R: float, dx: np.ndarray) -> None:
@@ -277,15 +288,22 @@ class NavEKF:
 
         K = P h / S, S = h P h + R, P <- P - (P h)(P h)^T / S: exactly
         symmetric, and for the optimal K equal to the Joseph form at a fraction
-        of the cost.  ``h`` is a state index (H = unit row, the common case) or
-        a full row.  ``y`` is the innovation about the nominal state; the
-        correction dx of earlier scalars of the same sample is taken off first.
+        of the cost.  ``h`` is a state index (H = unit row, the common case), a
+        pair (i, j) of indices (H = unit row i - unit row j: the same sums as the
+        full row's products, whose other terms are exact zeros) or a full row.
+        ``y`` is the innovation about the nominal state; the correction dx of
+        earlier scalars of the same sample is taken off first.
         """
         P = self.P
         if isinstance(h, int):
             Ph = P[:, h].copy()
             S = float(Ph[h]) + R
             hdx = float(dx[h])
+        elif isinstance(h, tuple):
+            i, j = h
+            Ph = P[:, i] - P[:, j]
+            S = float(Ph[i] - Ph[j]) + R
+            hdx = float(dx[i] - dx[j])
         else:
             Ph = P @ h
             S = float(h @ Ph) + R
@@ -361,9 +379,6 @@ class NavEKF:
         Returns the test ratio (> 1: rejected).
         """
         y = float(baro_alt_m) - (self._home_alt - self._p[2] + self._bb)
-        h = np.zeros(N_STATES)
-        h[POS.start + 2] = -1.0
-        h[BB] = 1.0
         R = self.noise.baro_m ** 2
         d = POS.start + 2
         S = self.P[d, d] + self.P[BB, BB] - 2.0 * self.P[d, BB] + R
@@ -372,7 +387,7 @@ class NavEKF:
             self.rejected["baro"] += 1
             return ratio
         dx = np.zeros(N_STATES)
-        self._fuse_scalar(h, y, R, dx)
+        self._fuse_scalar((BB, d), y, R, dx)  # H = +1 on db_baro, -1 on dp_D
         self._inject(dx)
         return ratio
 

@@ -175,3 +175,146 @@ def decode_frame(frame: bytes):
 
 
 __all__ = ["FastMessage", "HOT_MESSAGES", "decode_frame", "fast", "frame_v2"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Added for the bundled autopilot's answer (issue 9): a hot message given by its field values in
+# wire order, without a pymavlink message object.  The functions above are unchanged.
+
+class PayloadMessage:
+    """A :data:`HOT_MESSAGES` message given as its packed payload (wire order, full length), sent
+    with :func:`frame_v2`: the bytes of pymavlink's ``pack`` of the same fields.  MAVLink 1
+    (``force_mavlink1``) builds the pymavlink message from the payload and packs that."""
+
+    __slots__ = ("payload", "_layout")
+
+    def __init__(self, layout: _Layout, payload: bytes) -> None:
+        self.payload, self._layout = payload, layout
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        if force_mavlink1 or not _V2:
+            return self.message().pack(mav, force_mavlink1=force_mavlink1)
+        return frame_v2(self._layout, self.payload, mav)
+
+    def message(self):
+        """The pymavlink message of these fields."""
+        layout = self._layout
+        t = layout.struct.unpack(self.payload)
+        args = []
+        for at, width, is_array, is_char in layout._unpack_plan:
+            args.append(list(t[at:at + width]) if is_array else t[at].rstrip(b"\x00") if is_char else t[at])
+        return layout.cls(*args)
+
+    def get_type(self) -> str:
+        return self._layout.name
+
+    def get_msgId(self) -> int:  # noqa: N802 -- pymavlink's name
+        return self._layout.msg_id
+
+
+def payload_packer(cls):
+    """``pack(*fields in wire order) -> PayloadMessage`` for a :data:`HOT_MESSAGES` type ``cls``
+    (wire order: pymavlink's ``ordered_fieldnames``, arrays flattened)."""
+    layout = _LAYOUTS[cls.id]
+    if layout.cls is not cls:
+        raise ValueError(f"{cls.__name__} is not one of the hot messages")
+    pack = layout.struct.pack
+
+    def packer(*fields) -> PayloadMessage:
+        return PayloadMessage(layout, pack(*fields))
+
+    return packer
+
+
+__all__ += ["PayloadMessage", "payload_packer"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Added for the bundled autopilot's receiving end (issue 9): the hot messages decoded into light
+# records instead of pymavlink message objects.  The functions above are unchanged.
+
+def crc_x25(data: bytes) -> int:
+    """MAVLink's CRC-16/MCRF4XX of ``data`` (what pymavlink's ``x25crc(data).crc`` gives)."""
+    return _crc(data)
+
+
+class LightMessage:
+    """A received :data:`HOT_MESSAGES` message as a plain record: the fields pymavlink's ``decode``
+    sets (arrays as lists, char fields as pymavlink's ``str``), ``get_type``/``get_msgId`` and the
+    header's ids, without pymavlink's message object (its header object, field bookkeeping)."""
+
+    _type = ""
+    _msg_id = -1
+
+    def get_type(self) -> str:
+        return self._type
+
+    def get_msgId(self) -> int:  # noqa: N802 -- pymavlink's names
+        return self._msg_id
+
+    def get_srcSystem(self) -> int:  # noqa: N802
+        return self._frame[5]
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self._frame[6]
+
+    def get_seq(self) -> int:
+        return self._frame[4]
+
+    def get_msgbuf(self) -> bytearray:
+        return bytearray(self._frame)
+
+    def get_signed(self) -> bool:
+        return bool(self._frame[2] & mavlink.MAVLINK_IFLAG_SIGNED)
+
+
+def _char_field(raw: bytes) -> str:
+    """pymavlink's ``str`` of a char field (its message constructors' conversion)."""
+    return raw.rstrip(b"\x00").split(b"\x00", 1)[0].decode("ascii", errors="replace")
+
+
+def _light_maker(layout: _Layout):
+    """A generated ``make(wire_tuple, frame) -> LightMessage subclass instance`` for ``layout``."""
+    cls = type(f"Light_{layout.name}", (LightMessage,), {"_type": layout.name, "_msg_id": layout.msg_id})
+    lines = ["def make(t, frame):", "    m = new(C)", "    m._frame = frame"]
+    for name, (at, width, is_array, is_char) in zip(layout.cls.fieldnames, layout._unpack_plan):
+        if is_array:
+            lines.append(f"    m.{name} = list(t[{at}:{at + width}])")
+        elif is_char:
+            lines.append(f"    m._{name}_raw = t[{at}].rstrip(b'\\x00')")
+            lines.append(f"    m.{name} = char(t[{at}])")
+        else:
+            lines.append(f"    m.{name} = t[{at}]")
+    lines.append("    return m")
+    ns = {"new": object.__new__, "C": cls, "char": _char_field}
+    exec("\n".join(lines) + "\n", ns)  # noqa: S102 -- generated from the dialect
+    return ns["make"]
+
+
+_LIGHT = {mid: _light_maker(layout) for mid, layout in _LAYOUTS.items()}
+
+
+def decode_frame_light(frame: bytes):
+    """A checked MAVLink 2 frame of a :data:`HOT_MESSAGES` type -> its :class:`LightMessage` (the
+    field values :func:`decode_frame` gives), or None for any other frame.  The CRC and signature
+    are the caller's to check."""
+    if len(frame) < 12 or frame[0] != 253:
+        return None
+    mid = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+    layout = _LAYOUTS.get(mid)
+    if layout is None:
+        return None
+    size = layout.struct.size
+    body = frame[10:10 + frame[1]]
+    if len(body) < size:
+        body = body + bytes(size - len(body))  # MAVLink 2 trailing zeros
+    return _LIGHT[mid](layout.struct.unpack(body[:size]), frame)
+
+
+def crc_extra(msg_id: int) -> int | None:
+    """The CRC extra of a :data:`HOT_MESSAGES` message id (None for the others)."""
+    layout = _LAYOUTS.get(msg_id)
+    return None if layout is None else layout.crc_extra
+
+
+__all__ += ["LightMessage", "crc_extra", "crc_x25", "decode_frame_light"]
