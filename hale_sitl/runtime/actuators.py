@@ -195,14 +195,26 @@ class ActuatorModel:
         self.target = c * self.scale
         return c
 
-    def advance(self, h_s: float, time_s: float | None = None) -> np.ndarray:
-        """Move the inputs one step ``h_s`` [s] towards the target; returns the
-        inputs of Eq. (43) the equations see over the step.  ``time_s``: the
-        simulation time at the start of the step [s], for the faults."""
+    def lag_factors(self, h_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(k, dmax) of one step ``h_s`` [s]: y <- y + clip(k (target - y), -dmax, dmax) (the
+        module docstring; what :meth:`advance` applies without faults)."""
         if h_s != self._h:
             with np.errstate(divide="ignore", over="ignore"):
                 self._k = np.where(self.tau > 0, -np.expm1(-h_s / np.maximum(self.tau, 1e-300)), 1.0)
             self._h, self._dmax = h_s, self.rate * h_s
+        return self._k, self._dmax
+
+    def first_fault_after(self, time_s: float) -> float:
+        """Start [s] of the first fault not yet over at ``time_s`` (inf: none): before it,
+        :meth:`advance` is the no-fault lag alone."""
+        starts = [f.start_s for f in self.faults if f.end_s > time_s]
+        return min(starts, default=math.inf)
+
+    def advance(self, h_s: float, time_s: float | None = None) -> np.ndarray:
+        """Move the inputs one step ``h_s`` [s] towards the target; returns the
+        inputs of Eq. (43) the equations see over the step.  ``time_s``: the
+        simulation time at the start of the step [s], for the faults."""
+        self.lag_factors(h_s)
         active = [f for f in self.faults if time_s is not None and f.active(time_s)]
         if not active:
             du = np.clip(self._k * (self.target - self.u), -self._dmax, self._dmax)

@@ -72,6 +72,8 @@ TIP_TWIST_LIMIT_RAD = math.radians(30.0)
 PITCH_LIMIT_RAD = math.radians(85.0)
 PERTURBABLE = ("u", "v", "w", "p", "q", "r")
 """Velocities of Eq. (6) that ``PlantConfig.perturb_velocity`` may change."""
+COMPILED_CHUNK = 250
+"""Periods per compiled call of :meth:`Plant.run` (one second at 250 Hz)."""
 TIP_NAMES = ("tip_deflection_r_m", "tip_deflection_l_m", "tip_twist_r_rad", "tip_twist_l_rad")
 
 
@@ -216,11 +218,15 @@ class Plant:
         Receives one row per physics step (and the initial state).
     compiled : bool
         Use the numba kernel (default) or plain numpy.
+    compiled_period : bool, optional
+        :meth:`run` without a controller does its periods in compiled calls
+        (:mod:`hale_sitl.runtime.period`; the same numbers); False: one
+        :meth:`step` per period (the reference path).  Default: ``compiled``.
     """
 
     def __init__(self, fa: FlexibleAircraft | None = None, config: PlantConfig = PlantConfig(), *,
                  rng: np.random.Generator | None = None, recorder: TruthRecorder | None = None,
-                 compiled: bool = True, isa: IsaTable | None = None) -> None:
+                 compiled: bool = True, isa: IsaTable | None = None, compiled_period: bool | None = None) -> None:
         self.fa = fa if fa is not None else FlexibleAircraft.from_file()
         self.config = config
         self.layout = self.fa.layout
@@ -245,6 +251,8 @@ class Plant:
         self.sensors = SensorSuite(self.fa, self.origin, rng if rng is not None else np.random.default_rng(config.seed),
                                    config.sensors, self.isa, period_s=1.0 / config.sensor_rate_hz)
         self.recorder = recorder
+        self.compiled_period = compiled if compiled_period is None else bool(compiled_period)
+        self._period_constants = None  # built on the first compiled run
         self.counters = PlantCounters()
         self._diverged_in_kernel = ""
         self.dt = 1.0 / config.sensor_rate_hz
@@ -400,13 +408,132 @@ class Plant:
             self._diverged_in_kernel = f"{type(e).__name__}: {e}"
             return np.full((n, x.size), np.nan), None
 
-    def run(self, duration_s: float, controller=None) -> PlantOutput:
+    def run(self, duration_s: float, controller=None, sample_log: list | None = None) -> PlantOutput:
         """Batch: step for ``duration_s`` [s]; ``controller(output) -> command``
-        (default: hold the current command)."""
+        (default: hold the current command).
+
+        Without a controller (and with :attr:`compiled_period`) the periods run in compiled
+        calls of up to :data:`COMPILED_CHUNK` periods (:func:`hale_sitl.runtime.period.run_periods`:
+        actuators, integration, checks, environment, auxiliary stage and every sensor, its noise
+        from the same streams), the last one through :meth:`step` (its :class:`PlantOutput` is
+        :attr:`output`); the same truth log, sensor streams and output as one :meth:`step` per
+        period.  Periods with a disturbance, an output filter or an actuator fault active run
+        through :meth:`step`.  ``sample_log``: a list that receives the compiled periods' sensor
+        rows (arrays (periods, columns), columns :func:`sample_names`).
+        """
         n = int(round(duration_s / self.dt))
-        for _ in range(n):
-            self.step(None if controller is None else controller(self.output))
+        if controller is not None or not self.compiled_period:
+            for _ in range(n):
+                self.step(None if controller is None else controller(self.output))
+            return self.output
+        done = 0
+        while done < n:
+            m = self._compiled_periods_free(min(n - 1 - done, COMPILED_CHUNK))
+            if m > 0:
+                k = self._run_compiled(m, sample_log)
+                done += abs(k)
+                if k == m or k < 0:
+                    continue
+            self.step(None)  # the last period, one at a bound, or one the kernel does not do
+            done += 1
         return self.output
+
+    # ---------------------------------------------------------- compiled periods
+    def _compiled_periods_free(self, m: int) -> int:
+        """How many of the next ``m`` periods the compiled kernel may do: none with a
+        disturbance or an output filter, none past the start of an actuator fault."""
+        if m <= 0 or self.disturbance is not None or self.output_filter is not None:
+            return 0
+        act = self.actuators
+        if act.faults:
+            first = act.first_fault_after(self.time_s)
+            if math.isfinite(first):
+                n = self.config.substeps
+                starts = np.arange(self.step_index, self.step_index + m) * n * self.h  # = (k n) h of step()
+                m = int(np.searchsorted(starts, first, side="left"))
+        return m
+
+    def _noises(self) -> list:
+        s = self.sensors
+        return [s.accel, s.gyro, s.mag, s.baro, s.temp, s.diff, s.gps_pos, s.gps_vel, s.wing, s.wing_sensors.noise]
+
+    def _run_compiled(self, m: int, sample_log: list | None) -> int:
+        """Up to ``m`` periods in one compiled call; returns the periods done (``-m``: the kernel
+        refused a state and the ``m`` periods were done by :meth:`step` instead)."""
+        from . import period
+
+        if self._period_constants is None:
+            self._period_constants = period.period_constants(self, dict(
+                twist=TIP_TWIST_LIMIT_RAD, pitch=PITCH_LIMIT_RAD, cl_max=CL_MAX_STALL, stall=STALL_FRACTION,
+                mach=MACH_LIMIT))
+        pc, kern = self._period_constants, period.compiled()
+        act, s, rec, n = self.actuators, self.sensors, self.recorder, self.config.substeps
+        k0 = self.step_index
+        gps_counts = sum(1 for k in range(k0 + 1, k0 + m + 1) if k % self.gps_every == 0)
+        noises = self._noises()
+        snaps = [z.snapshot() for z in noises]
+        counts = [m] * len(noises)
+        counts[period.I_GPS_POS] = counts[period.I_GPS_VEL] = gps_counts
+        draws = tuple(z.take(c if z.enabled else 0) for z, c in zip(noises, counts))
+        bias = tuple(np.ascontiguousarray(z.bias, dtype=float) for z in noises)
+        sigma = tuple(np.ascontiguousarray(z.white_sigma, dtype=float) for z in noises)
+        on = np.array([1 if z.enabled else 0 for z in noises], dtype=np.int64)
+        wing = s.wing_sensors
+        filtered = np.zeros(0) if wing.filtered is None else np.array(wing.filtered, dtype=float)
+        k_lag, dmax = act.lag_factors(self.dt)
+        ns, nV = self.layout.n_state, self.layout.n_velocity
+        traj = np.empty((m * n, ns))
+        V_rows = np.empty((m * n if rec is not None else 0, nV))
+        u_rows = np.empty((m, act.u.size))
+        samples = np.empty((m, period.S_WING + filtered.size))
+        try:
+            done, _status, _env = kern.run_periods(
+                m, k0, self.x, act.u, act.target, k_lag, dmax, np.asarray(self.wind_ned, dtype=float), self.env,
+                self.fa.tensors, pc, draws, bias, sigma, on, filtered, True, rec is not None, traj, V_rows, u_rows,
+                samples)
+        except (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError):
+            for z, snap in zip(noises, snaps):
+                z.restore(snap)
+            for _ in range(m):
+                self.step(None)
+            return -m
+        if done < m:  # leave the streams where the periods done leave them
+            gps_done = sum(1 for k in range(k0 + 1, k0 + done + 1) if k % self.gps_every == 0)
+            for i, (z, snap) in enumerate(zip(noises, snaps)):
+                z.restore(snap)
+                if z.enabled:
+                    z.take(gps_done if i in (period.I_GPS_POS, period.I_GPS_VEL) else done)
+        if done == 0:
+            return 0
+        rows = done * n
+        if rec is not None:
+            d = np.empty((rows, N_DERIVED))
+            d[:, :6] = V_rows[:rows, :6]
+            d[:, 6:] = traj[:rows] @ self._tip_map
+            j0 = k0 * n + 1  # the physics steps' times (k0 n + 1 + i) h, as step() writes them
+            rec.append_rows(np.arange(j0, j0 + rows) * self.h, traj[:rows], np.repeat(u_rows[:done], n, axis=0),
+                            act.command, d)
+        self.x = traj[rows - 1].copy()
+        act.u = u_rows[done - 1].copy()
+        if filtered.size:
+            wing.filtered = filtered
+        self.step_index = k0 + done
+        self.time_s = ((self.step_index - 1) * n + n) * self.h
+        self.counters.steps += done
+        self.counters.physics_steps += rows
+        self.counters.rhs_calls += done * (4 * n + 1)
+        alt = self.origin.alt_m - float(self.x[self._i_Z])
+        self.air = self.isa(alt)
+        self.env = self._env()
+        if sample_log is not None:
+            sample_log.append(samples[:done].copy())
+        return done
+
+    def sample_names(self) -> tuple:
+        """Columns of the compiled periods' sensor rows (``run(sample_log=...)``)."""
+        from .period import SAMPLE_NAMES
+
+        return SAMPLE_NAMES + tuple(f"wing_{name}" for name in self.sensors.wing_set.names)
 
     def _derived(self, rows: np.ndarray, V_rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The truth log's derived columns of the states ``rows`` (n, n_state):

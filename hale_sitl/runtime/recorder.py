@@ -147,6 +147,35 @@ class TruthRecorder:
         row[c:] = np.nan if derived is None else derived
         self._chunks.commit()
 
+    def append_rows(self, t, x, u, command, derived) -> None:
+        """:meth:`append` of many rows at once: ``t`` (n,), ``x`` (n, n_state), ``u`` (n, 7),
+        ``command`` (7,) or (n, 7), ``derived`` (n, N_DERIVED); the same rows, the same decimation."""
+        n = len(t)
+        if n == 0:
+            return
+        a, b, c = self._cols
+        block = np.empty((n, self.n_cols))
+        block[:, 0] = t
+        block[:, 1:a] = x
+        block[:, a:b] = u
+        block[:, b:c] = command
+        block[:, c:] = derived
+        ts = block[:, 0].tolist()
+        chunks = self._chunks
+        if self.rate_hz is None:
+            for row in block:
+                chunks.append(row)
+            self._last_t = ts[-1]
+            return
+        for i, ti in enumerate(ts):
+            k = self._bin(ti)
+            if self._last_bin is not None and k <= self._last_bin:
+                self.skipped += 1
+                continue
+            self._last_bin = k
+            self._last_t = ti
+            chunks.append(block[i])
+
     @property
     def rows(self) -> int:
         """Rows appended so far."""

@@ -96,6 +96,29 @@ class Noise:
         self._next += 1
         return self._block[self._next - 1]
 
+    def take(self, k: int) -> np.ndarray:
+        """The next ``k`` N(0, 1) draws (k, size), as ``k`` calls of :meth:`_draw` would give them
+        and leaving the sensor where they would (the same blocks of :data:`NOISE_BLOCK`)."""
+        out = np.empty((k, self.size))
+        i = 0
+        while i < k:
+            if self._next >= self._block.shape[0]:
+                self._draw()
+                self._next -= 1
+            m = min(k - i, self._block.shape[0] - self._next)
+            out[i:i + m] = self._block[self._next:self._next + m]
+            self._next += m
+            i += m
+        return out
+
+    def snapshot(self):
+        """Where the sensor's stream is (:meth:`restore` goes back there)."""
+        return (self.rng.bit_generator.state, self._block, self._next, self._block_scalars)
+
+    def restore(self, snap) -> None:
+        state, self._block, self._next, self._block_scalars = snap
+        self.rng.bit_generator.state = state
+
     def apply(self, true_value):
         """True value -> measured value (same shape)."""
         if not self.enabled:
