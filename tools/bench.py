@@ -12,7 +12,9 @@ run (compare figures as ratios within a run: the machine is shared):
   (the autopilot's parse of the period's datagram and the plant's of the answer), and autopilot
   (its CPU per period in the closed loop, from ``/proc``);
 * the same period with a disturbance (the wind at every aerodynamic point);
-* real-time factors: batch (plant alone, sensors on; with and without a truth log), lockstep over
+* real-time factors: batch (plant alone, sensors on; with and without a truth log) one step per
+  period (``RunLoop`` batch) and in compiled periods (``Plant.run``, two runs each, with the cost
+  of a compiled period split into its parts inside numba), lockstep over
   UDP against a trivial pymavlink controller, and ``hale-sitl fly --fast`` with the bundled
   autopilot in each feedback mode (full, rigid, estimated), each with the plant's and the
   autopilot's CPU per period;
@@ -98,6 +100,51 @@ def rhs_in_kernel_us(k, x, u, env, mt, n=20000):
         many(x, u, env, mt, n)
         best = min(best, (time.thread_time() - t0) / n * 1e6)
     return best
+
+
+def in_kernel_us(f, args, n=2000):
+    """One call of the compiled ``f(*args)`` inside numba (a compiled loop of ``n``), best of 5."""
+    import numba
+
+    @numba.njit
+    def many(args, n):
+        for _ in range(n):
+            f(*args)
+        return n
+
+    many(args, 2)
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.thread_time()
+        many(args, n)
+        best = min(best, (time.thread_time() - t0) / n * 1e6)
+    return best
+
+
+def compiled_period_us(plant, sim_s=2.0) -> dict:
+    """us per sensor period of ``Plant.run``'s compiled periods (hale_sitl/runtime/period.py) and
+    of its parts inside numba: the RK4 sub-steps, the auxiliary stage, V of every physics step (truth
+    log only), and the rest (actuators, checks, environment, sensors with their noise, the truth
+    rows, the Python around the calls) as the remainder.  Thread CPU time, best of two runs."""
+    import numpy as np
+
+    from hale_sitl.model import dynamics
+
+    k, mt, n = dynamics.compiled(), plant.fa.tensors, plant.config.substeps
+    plant.run(0.2)
+    periods = int(round(sim_s / plant.dt))
+    total = float("inf")
+    for _ in range(2):
+        t0 = time.thread_time()
+        plant.run(sim_s)
+        total = min(total, (time.thread_time() - t0) / periods * 1e6)
+    x, u, env, h = plant.x, plant.actuators.u, plant.env, plant.h
+    out = {"physics_rk4": in_kernel_us(k.rk4_trajectory, (0.0, x, u, env, mt, h, n)),
+           "auxiliary": in_kernel_us(k.auxiliary, (0.0, x, u, env, mt))}
+    if plant.recorder is not None:
+        out["truth_V_rows"] = in_kernel_us(k.velocities_rows, (np.tile(x, (n, 1)), mt))
+    out["rest"] = max(total - sum(out.values()), 0.0)
+    return {"total": total, **out}
 
 
 # ------------------------------------------------------------------ the period, stage by stage
@@ -399,6 +446,27 @@ def main(argv=None) -> int:
     res["batch_truth_log_real_time_factor"] = round(st.real_time_factor, 2)
     res["physics_rate_hz"], res["sensor_rate_hz"] = plant.config.physics_rate_hz, plant.config.sensor_rate_hz
 
+    log(f"batch, compiled periods (Plant.run): {args.batch_s} s simulated, two runs each, without and with "
+        f"a truth log ...")
+    compiled_rtf = {"no_truth_log": [], "truth_log": []}
+    compiled_cpu = {"no_truth_log": [], "truth_log": []}  # simulated s per s of this thread's CPU
+    for _ in range(2):
+        for key in compiled_rtf:
+            with tempfile.TemporaryDirectory() as log_dir:
+                plant = make_plant(PlantConfig(), fa=fa, log_dir=log_dir if key == "truth_log" else None)
+                w0, c0 = time.monotonic(), time.thread_time()
+                plant.run(args.batch_s)
+                compiled_rtf[key].append(round(args.batch_s / (time.monotonic() - w0), 2))
+                compiled_cpu[key].append(round(args.batch_s / (time.thread_time() - c0), 2))
+                plant.close()
+    res["batch_compiled_real_time_factor"] = compiled_rtf
+    res["batch_compiled_cpu_real_time_factor"] = compiled_cpu
+    with tempfile.TemporaryDirectory() as log_dir:
+        res["compiled_period_us"] = {
+            "no_truth_log": {k_: round(v, 2) for k_, v in compiled_period_us(make_plant(PlantConfig(), fa=fa)).items()},
+            "truth_log": {k_: round(v, 2) for k_, v in
+                          compiled_period_us(make_plant(PlantConfig(), fa=fa, log_dir=log_dir)).items()}}
+
     if args.lockstep_s > 0:
         log(f"lockstep over UDP, trivial controller: {args.lockstep_s} s simulated ...")
         plant = make_plant(PlantConfig(), fa=fa)
@@ -459,6 +527,15 @@ def main(argv=None) -> int:
     print(f"batch     real-time factor {res['batch_real_time_factor']:.2f} (sensors on, no truth log), "
           f"{res['batch_truth_log_real_time_factor']:.2f} with a truth log "
           f"(physics {res['physics_rate_hz']:.0f} Hz, sensors {res['sensor_rate_hz']:.0f} Hz)")
+    c = res["batch_compiled_real_time_factor"]
+    cc = res["batch_compiled_cpu_real_time_factor"]
+    print(f"batch     compiled periods (Plant.run, sensors on): real-time factor {c['no_truth_log']} (two runs, no "
+          f"truth log), {c['truth_log']} with a truth log; per CPU second (load-independent): {cc['no_truth_log']}, "
+          f"{cc['truth_log']}")
+    for key, v in res["compiled_period_us"].items():
+        parts = ", ".join(f"{name} {us:.1f}" for name, us in v.items() if name != "total")
+        print(f"  {key:14s} {v['total']:6.1f} us per period: {parts} us (inside numba; rest = actuators, checks, "
+              f"environment, sensors, truth rows, Python)")
     if "lockstep_trivial_real_time_factor" in res:
         print(f"lockstep  real-time factor {res['lockstep_trivial_real_time_factor']:.2f}  "
               f"(UDP loopback, trivial pymavlink controller process)")
