@@ -287,8 +287,10 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     """Resultants F, M (body axes) and generalized forces Q, Theta, Eq. (12).
 
     Aerodynamic strips (Eqs. 13-21), the eight engines and gravity (Eq. 22).
-    One explicit loop over the loaded points: compiled by numba it runs
-    without temporaries (the hot path of the plant).
+    Explicit loops over the loaded points, compiled by numba without temporaries (the hot path of
+    the plant), in three passes over the strips so that the processor overlaps many strips' long
+    dependency chains (the inflow, then arctan, then the forces): every strip's arithmetic and
+    the order of the sums over the points are those of one loop, the numbers are the same.
     """
     ns = mt.n_strips
     n_pts = mt.rx.shape[0]
@@ -307,46 +309,62 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     M = np.zeros(3) + zero
     Q = np.zeros(nq) + zero
     Th = np.zeros(nt) + zero
-    for k in range(n_pts):
-        cx, cy, cz = mt.Cx[k], mt.Cy[k], mt.Cz[k]  # rows of C_i: component axes from body axes
+    # the tensors as local arrays, indexed by (point, component) in the loops: no row views
+    Cx, Cy, Cz, Ub, Pt = mt.Cx, mt.Cy, mt.Cz, mt.Ub, mt.Pt
+    fwd, nrm, hinge, G_ctrl = mt.fwd, mt.nrm, mt.hinge, mt.G_ctrl
+    om0, om1, om2 = omega_b[0], omega_b[1], omega_b[2]
+    # per-strip intermediates of the passes: deformed z of the point, forward and normal inflow
+    # components, |v_bar|^2, then the angle of attack
+    work = np.empty((5, ns), F.dtype)
+    w_rz, w_b, w_an, w_u2, w_alpha = work[0], work[1], work[2], work[3], work[4]
+    for k in range(ns):
+        # --- pass 1: the inflow of every aerodynamic strip at its quarter chord
         w_el = zero
         wdot = zero
         for j in range(nq):
-            w_el += mt.Ub[k, j] * qb[j]
-            wdot += mt.Ub[k, j] * sb[j]
+            w_el += Ub[k, j] * qb[j]
+            wdot += Ub[k, j] * sb[j]
         rx, ry, rz0 = mt.rx[k], mt.ry[k], mt.rz[k]
         rz = rz0 + w_el  # r + U q: bending moves the point along z_i
+        psi = zero
+        psidot = zero
+        for j in range(nt):
+            psi += Pt[k, j] * xi[j]
+            psidot += Pt[k, j] * eta[j]
+        if per_point:  # the wind at this strip's own point: v - C w_k (same operations as va)
+            o = ENV_POINT_WIND + 3 * k
+            wa0 = v_b[0] - (C[0, 0] * env[o] + C[0, 1] * env[o + 1] + C[0, 2] * env[o + 2])
+            wa1 = v_b[1] - (C[1, 0] * env[o] + C[1, 1] * env[o + 1] + C[1, 2] * env[o + 2])
+            wa2 = v_b[2] - (C[2, 0] * env[o] + C[2, 1] * env[o + 1] + C[2, 2] * env[o + 2])
+        else:
+            wa0, wa1, wa2 = va0, va1, va2
+        # rows of C_i (component axes from body axes): Cx[k], Cy[k], Cz[k]
+        vx = Cx[k, 0] * wa0 + Cx[k, 1] * wa1 + Cx[k, 2] * wa2
+        vy = Cy[k, 0] * wa0 + Cy[k, 1] * wa1 + Cy[k, 2] * wa2
+        vz = Cz[k, 0] * wa0 + Cz[k, 1] * wa1 + Cz[k, 2] * wa2
+        wx = Cx[k, 0] * om0 + Cx[k, 1] * om1 + Cx[k, 2] * om2
+        wy = Cy[k, 0] * om0 + Cy[k, 1] * om1 + Cy[k, 2] * om2
+        wz = Cz[k, 0] * om0 + Cz[k, 1] * om1 + Cz[k, 2] * om2
+        # v_bar = C_i v + (C_i omega) x (r + u) + U s + (e_y x r) Psi eta, Eq. (5)
+        ux = vx + wy * rz - wz * ry + psidot * rz0
+        uy = vy + wz * rx - wx * rz
+        uz = vz + wx * ry - wy * rx + wdot - psidot * rx
+        w_rz[k] = rz
+        w_b[k] = fwd[k, 0] * ux + fwd[k, 1] * uy + fwd[k, 2] * uz  # forward component
+        w_an[k] = -(nrm[k, 0] * ux + nrm[k, 1] * uy + nrm[k, 2] * uz)  # flow from the lift side
+        w_u2[k] = ux * ux + uy * uy + uz * uz
+        w_alpha[k] = mt.twist_sign[k] * psi
+    for k in range(ns):  # --- pass 2: the local angle of attack, Eqs. (14), (17), (19), (21)
+        w_alpha[k] = np.arctan(w_an[k] / w_b[k]) + w_alpha[k]
+    for k in range(n_pts):
+        # --- pass 3: the forces of every point, summed in the order of the points
+        rx, ry, rz0 = mt.rx[k], mt.ry[k], mt.rz[k]
         if k < ns:
-            # --- aerodynamic strip at its quarter chord
-            psi = zero
-            psidot = zero
-            for j in range(nt):
-                psi += mt.Pt[k, j] * xi[j]
-                psidot += mt.Pt[k, j] * eta[j]
-            if per_point:  # the wind at this strip's own point: v - C w_k (same operations as va)
-                o = ENV_POINT_WIND + 3 * k
-                wa0 = v_b[0] - (C[0, 0] * env[o] + C[0, 1] * env[o + 1] + C[0, 2] * env[o + 2])
-                wa1 = v_b[1] - (C[1, 0] * env[o] + C[1, 1] * env[o + 1] + C[1, 2] * env[o + 2])
-                wa2 = v_b[2] - (C[2, 0] * env[o] + C[2, 1] * env[o + 1] + C[2, 2] * env[o + 2])
-            else:
-                wa0, wa1, wa2 = va0, va1, va2
-            vx = cx[0] * wa0 + cx[1] * wa1 + cx[2] * wa2
-            vy = cy[0] * wa0 + cy[1] * wa1 + cy[2] * wa2
-            vz = cz[0] * wa0 + cz[1] * wa1 + cz[2] * wa2
-            wx = cx[0] * omega_b[0] + cx[1] * omega_b[1] + cx[2] * omega_b[2]
-            wy = cy[0] * omega_b[0] + cy[1] * omega_b[1] + cy[2] * omega_b[2]
-            wz = cz[0] * omega_b[0] + cz[1] * omega_b[1] + cz[2] * omega_b[2]
-            # v_bar = C_i v + (C_i omega) x (r + u) + U s + (e_y x r) Psi eta, Eq. (5)
-            ux = vx + wy * rz - wz * ry + psidot * rz0
-            uy = vy + wz * rx - wx * rz
-            uz = vz + wx * ry - wy * rx + wdot - psidot * rx
-            f, n = mt.fwd[k], mt.nrm[k]
-            b = f[0] * ux + f[1] * uy + f[2] * uz  # forward component
-            an = -(n[0] * ux + n[1] * uy + n[2] * uz)  # flow from the lift side
-            alpha = np.arctan(an / b) + mt.twist_sign[k] * psi  # Eqs. (14), (17), (19), (21)
-            qcw = 0.5 * rho * (ux * ux + uy * uy + uz * uz) * mt.chord[k] * mt.width[k]
-            gc = mt.G_ctrl[k]
-            CL = beta_c * (mt.CL0[k] + mt.CLa[k] * alpha) + gc[0] * u[4] + gc[1] * u[5] + gc[2] * u[6]
+            rz = w_rz[k]
+            b, an, alpha = w_b[k], w_an[k], w_alpha[k]
+            qcw = 0.5 * rho * w_u2[k] * mt.chord[k] * mt.width[k]
+            CL = (beta_c * (mt.CL0[k] + mt.CLa[k] * alpha) + G_ctrl[k, 0] * u[4] + G_ctrl[k, 1] * u[5]
+                  + G_ctrl[k, 2] * u[6])
             lift = qcw * CL  # Eqs. (15), (17), (19), (21)
             drag = qcw * (mt.CD0[k] + mt.CDa[k] * alpha)
             if mt.aero_paper:  # Eqs. (13), (16), (18), (20) as written: force axes rotated by alpha, twist included
@@ -357,29 +375,32 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
                 vp = np.sqrt(an * an + b * b)
                 cf = (lift * an - drag * b) / vp  # along fwd
                 cn = (lift * b + drag * an) / vp  # along nrm
-            fx = cf * f[0] + cn * n[0]
-            fy = cf * f[1] + cn * n[1]
-            fz = cf * f[2] + cn * n[2]
+            fx = cf * fwd[k, 0] + cn * nrm[k, 0]
+            fy = cf * fwd[k, 1] + cn * nrm[k, 1]
+            fz = cf * fwd[k, 2] + cn * nrm[k, 2]
             mac = qcw * mt.chord[k] * mt.Cm[k]  # section moment about the nose-up axis
-            h = mt.hinge[k]
-            mx, my, mz = mac * h[0], mac * h[1], mac * h[2]
+            mx, my, mz = mac * hinge[k, 0], mac * hinge[k, 1], mac * hinge[k, 2]
         else:
             # --- engine: thrust T_j along body x, i.e. C_i [T, 0, 0] in component axes
+            w_el = zero
+            for j in range(nq):
+                w_el += Ub[k, j] * qb[j]
+            rz = rz0 + w_el
             T = u[mt.engine_pair[k - ns]]
-            fx, fy, fz = T * cx[0], T * cy[0], T * cz[0]
+            fx, fy, fz = T * Cx[k, 0], T * Cy[k, 0], T * Cz[k, 0]
             mx = my = mz = zero
         # Eq. (12): F += C_i^T f, M += C_i^T ((r + u) x f + m), Q += U^T f_z, Theta += Psi^T (r x f + m)_y
         mcx = ry * fz - rz * fy + mx
         mcy = rz * fx - rx * fz + my
         mcz = rx * fy - ry * fx + mz
         for i in range(3):
-            F[i] += cx[i] * fx + cy[i] * fy + cz[i] * fz
-            M[i] += cx[i] * mcx + cy[i] * mcy + cz[i] * mcz
+            F[i] += Cx[k, i] * fx + Cy[k, i] * fy + Cz[k, i] * fz
+            M[i] += Cx[k, i] * mcx + Cy[k, i] * mcy + Cz[k, i] * mcz
         for j in range(nq):
-            Q[j] += mt.Ub[k, j] * fz
+            Q[j] += Ub[k, j] * fz
         t_y = rz0 * fx - rx * fz + my  # Theta uses the undeformed r (Eq. 12)
         for j in range(nt):
-            Th[j] += mt.Pt[k, j] * t_y
+            Th[j] += Pt[k, j] * t_y
     # --- gravity, Eq. (22): g in body axes is the third column of C times g
     g_b = C[:, 2] * g
     F = F + mt.mass_kg * g_b
