@@ -172,7 +172,8 @@ def mass_factor(qb, mt):
 
     Returns ``(R, Y, Ls, ds)``: R(q) flattened (:func:`_omega_rows_flat`),
     Y = Lc^-1 B (nc, 3) and the LDL^T of the 3 x 3 Schur complement
-    S = W - Y^T Dc^-1 Y (Ls unit lower, ds its pivots).  A non-positive
+    S = W - Y^T Dc^-1 Y (Ls unit lower, ds its pivots), Y, Ls and ds views of one array (the
+    Schur complement is factored in the place of Ls).  A non-positive
     pivot (a singular M or a non-finite state) raises ZeroDivisionError or
     gives non-finite numbers, which the callers check.  No conjugation: the
     complex-symmetric matrices of the complex step work too."""
@@ -180,30 +181,31 @@ def mass_factor(qb, mt):
     ic, Lc, dci = mt.i_c, mt.Lc, mt.dc_inv
     nc = ic.shape[0]
     R = _omega_rows_flat(qb, mt)
-    Y = np.empty((nc, 3), qb.dtype)
+    buf = np.empty((nc + 7, 3), qb.dtype)  # rows: Y (nc), Ls (3, S first), ds (1), unused (3)
+    Y, Ls, ds = buf[0:nc], buf[nc:nc + 3], buf[nc + 3]
     for r in range(3):  # forward substitution Lc Y = B, B[i, r] = R[r, ic[i]]
         for i in range(nc):
             acc = R[r * nV + ic[i]]
             for k in range(i):
                 acc -= Lc[i, k] * Y[k, r]
             Y[i, r] = acc
-    S = np.empty((3, 3), qb.dtype)
-    for r in range(3):
-        for c in range(r + 1):
-            acc = R[r * nV + w0 + c]
-            for i in range(nc):
-                acc -= Y[i, r] * Y[i, c] * dci[i]
-            S[r, c] = acc
-    ds = np.empty(3, qb.dtype)
-    Ls = np.zeros((3, 3), qb.dtype)
-    for j in range(3):
-        dj = S[j, j]
+    for r in range(3):  # S, lower triangle, in the place of Ls
+        for c in range(3):
+            if c <= r:
+                acc = R[r * nV + w0 + c]
+                for i in range(nc):
+                    acc -= Y[i, r] * Y[i, c] * dci[i]
+                Ls[r, c] = acc
+            else:
+                Ls[r, c] = 0.0
+    for j in range(3):  # LDL^T of S: each entry of S read before its place takes L's
+        dj = Ls[j, j]
         for k in range(j):
             dj -= Ls[j, k] * Ls[j, k] * ds[k]
         ds[j] = dj
         Ls[j, j] = 1.0
         for i in range(j + 1, 3):
-            lij = S[i, j]
+            lij = Ls[i, j]
             for k in range(j):
                 lij -= Ls[i, k] * Ls[j, k] * ds[k]
             Ls[i, j] = lij / dj
@@ -216,13 +218,13 @@ def mass_solve(factor, b, mt):
     nV, w0 = mt.nV, mt.V_w
     ic, Lc, dci = mt.i_c, mt.Lc, mt.dc_inv
     nc = ic.shape[0]
-    z = np.empty(nc, b.dtype)
+    buf = np.empty(nc + 3 + nV, b.dtype)  # z, V_omega, V: one array
+    z, vw, V = buf[0:nc], buf[nc:nc + 3], buf[nc + 3:]
     for i in range(nc):  # z = Lc^-1 b_c
         acc = b[ic[i]]
         for k in range(i):
             acc -= Lc[i, k] * z[k]
         z[i] = acc
-    vw = np.empty(3, z.dtype)
     for r in range(3):  # Schur right-hand side b_w - Y^T Dc^-1 z, then Ls^-1
         acc = b[w0 + r]
         for i in range(nc):
@@ -240,7 +242,6 @@ def mass_solve(factor, b, mt):
     for i in range(nc - 1, -1, -1):
         for k in range(i + 1, nc):
             z[i] -= Lc[k, i] * z[k]
-    V = np.empty(nV, z.dtype)
     for i in range(nc):
         V[ic[i]] = z[i]
     for r in range(3):
@@ -305,18 +306,18 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     va2 = v_b[2] - (C[2, 0] * env[3] + C[2, 1] * env[4] + C[2, 2] * env[5])
     beta_c = 1.0 / np.sqrt(1.0 - (va0 * va0 + va1 * va1 + va2 * va2) / (a_sound * a_sound))  # compressibility
     per_point = env.shape[0] >= ENV_POINT_WIND + 3 * ns  # a wind for every aerodynamic point
-    F = np.zeros(3) + zero
-    M = np.zeros(3) + zero
-    Q = np.zeros(nq) + zero
-    Th = np.zeros(nt) + zero
+    # one array for the results F, M, Q, Theta (zeros) and the per-strip intermediates of the
+    # passes (deformed z of the point, forward and normal inflow components, |v_bar|^2, the angle
+    # of attack): one allocation
+    base = np.zeros(6 + nq + nt + 5 * ns) + zero
+    F, M, Q, Th = base[0:3], base[3:6], base[6:6 + nq], base[6 + nq:6 + nq + nt]
+    o = 6 + nq + nt
+    w_rz, w_b, w_an = base[o:o + ns], base[o + ns:o + 2 * ns], base[o + 2 * ns:o + 3 * ns]
+    w_u2, w_alpha = base[o + 3 * ns:o + 4 * ns], base[o + 4 * ns:o + 5 * ns]
     # the tensors as local arrays, indexed by (point, component) in the loops: no row views
     Cx, Cy, Cz, Ub, Pt = mt.Cx, mt.Cy, mt.Cz, mt.Ub, mt.Pt
     fwd, nrm, hinge, G_ctrl = mt.fwd, mt.nrm, mt.hinge, mt.G_ctrl
     om0, om1, om2 = omega_b[0], omega_b[1], omega_b[2]
-    # per-strip intermediates of the passes: deformed z of the point, forward and normal inflow
-    # components, |v_bar|^2, then the angle of attack
-    work = np.empty((5, ns), F.dtype)
-    w_rz, w_b, w_an, w_u2, w_alpha = work[0], work[1], work[2], work[3], work[4]
     for k in range(ns):
         # --- pass 1: the inflow of every aerodynamic strip at its quarter chord
         w_el = zero
@@ -332,10 +333,10 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
             psi += Pt[k, j] * xi[j]
             psidot += Pt[k, j] * eta[j]
         if per_point:  # the wind at this strip's own point: v - C w_k (same operations as va)
-            o = ENV_POINT_WIND + 3 * k
-            wa0 = v_b[0] - (C[0, 0] * env[o] + C[0, 1] * env[o + 1] + C[0, 2] * env[o + 2])
-            wa1 = v_b[1] - (C[1, 0] * env[o] + C[1, 1] * env[o + 1] + C[1, 2] * env[o + 2])
-            wa2 = v_b[2] - (C[2, 0] * env[o] + C[2, 1] * env[o + 1] + C[2, 2] * env[o + 2])
+            e = ENV_POINT_WIND + 3 * k
+            wa0 = v_b[0] - (C[0, 0] * env[e] + C[0, 1] * env[e + 1] + C[0, 2] * env[e + 2])
+            wa1 = v_b[1] - (C[1, 0] * env[e] + C[1, 1] * env[e + 1] + C[1, 2] * env[e + 2])
+            wa2 = v_b[2] - (C[2, 0] * env[e] + C[2, 1] * env[e + 1] + C[2, 2] * env[e + 2])
         else:
             wa0, wa1, wa2 = va0, va1, va2
         # rows of C_i (component axes from body axes): Cx[k], Cy[k], Cz[k]
@@ -401,14 +402,34 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
         t_y = rz0 * fx - rx * fz + my  # Theta uses the undeformed r (Eq. 12)
         for j in range(nt):
             Th[j] += Pt[k, j] * t_y
-    # --- gravity, Eq. (22): g in body axes is the third column of C times g
-    g_b = C[:, 2] * g
-    F = F + mt.mass_kg * g_b
-    s = mt.s0 + _matvec(mt.S1, qb)  # first moment of the deformed aircraft
-    M = M + _cross(s, g_b)
-    Q = Q + _matvec(mt.GQ, g_b)
-    Th = Th + _matvec(mt.GT, g_b)
+    # --- gravity, Eq. (22): g in body axes is the third column of C times g; in place, the
+    # operations of F + m g_b, s = s0 + S1 q, M + s x g_b, Q + GQ g_b, Theta + GT g_b (the sums
+    # of _matvec: from 0 + 0 x_0, left to right)
+    gb0, gb1, gb2 = C[0, 2] * g, C[1, 2] * g, C[2, 2] * g
+    F[0] = F[0] + mt.mass_kg * gb0
+    F[1] = F[1] + mt.mass_kg * gb1
+    F[2] = F[2] + mt.mass_kg * gb2
+    S1 = mt.S1
+    s0 = mt.s0[0] + _row_dot(S1, 0, qb)  # first moment of the deformed aircraft
+    s1 = mt.s0[1] + _row_dot(S1, 1, qb)
+    s2 = mt.s0[2] + _row_dot(S1, 2, qb)
+    M[0] = M[0] + (s1 * gb2 - s2 * gb1)
+    M[1] = M[1] + (s2 * gb0 - s0 * gb2)
+    M[2] = M[2] + (s0 * gb1 - s1 * gb0)
+    for j in range(nq):
+        Q[j] = Q[j] + ((0.0 + 0.0 * gb0) + mt.GQ[j, 0] * gb0 + mt.GQ[j, 1] * gb1 + mt.GQ[j, 2] * gb2)
+    for j in range(nt):
+        Th[j] = Th[j] + ((0.0 + 0.0 * gb0) + mt.GT[j, 0] * gb0 + mt.GT[j, 1] * gb1 + mt.GT[j, 2] * gb2)
     return F, M, Q, Th
+
+
+def _row_dot(A, i, x):
+    """(A @ x)[i] as :func:`_matvec` sums it (from 0 + 0 x_0, left to right), without an array."""
+    m = A.shape[1]
+    acc = 0.0 + 0.0 * x[0] if m else 0.0
+    for j in range(m):
+        acc += A[i, j] * x[j]
+    return acc
 
 
 def generalized_forces(pos, V, u, env, mt):
@@ -673,7 +694,7 @@ as one: it holds only compiled functions (no state, nothing a caller can change 
 see: the functions take every input as an argument), it is set once and never replaced, and
 building it twice would only compile twice.  It is a memo so that every caller shares numba's
 in-memory dispatchers instead of each loading the on-disk cache again (~0.5 s)."""
-_KERNEL_FUNCTIONS = ("euler_dcm", "_cross", "_matvec", "_solve_spd", "_omega_rows_flat", "_omega_rows",
+_KERNEL_FUNCTIONS = ("euler_dcm", "_cross", "_matvec", "_row_dot", "_solve_spd", "_omega_rows_flat", "_omega_rows",
                      "_omega_rows_gradient", "mass_matrix", "mass_factor", "mass_solve", "kinetic_gradient", "_loads",
                      "euler_rates", "generalized_forces", "_xdot", "rhs", "velocities", "rhs_quasi_rigid",
                      "rhs_restrained", "_mass_rate_times_velocity", "accelerations", "rk4_trajectory", "motion", "auxiliary",
