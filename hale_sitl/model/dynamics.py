@@ -596,14 +596,26 @@ def rk4_trajectory(t, x, u, env, mt, h, n):
     Returns the (n, len(x)) states after each step.  In the compiled
     namespace the whole sub-stepping loop is one call, so the aircraft
     tensors cross the Python/numba boundary once per sensor period instead
-    of four times per physics step.
+    of four times per physics step.  (:func:`rk4_steps` with the velocities of
+    ``x``: the same numbers.)
     """
+    out = np.empty((n, x.shape[0]))
+    V_rows = np.empty((n, mt.nV))
+    rk4_steps(t, x, velocities(x, mt), u, env, mt, h, n, out, V_rows)
+    return out
+
+
+def rk4_steps(t, x, V0, u, env, mt, h, n, traj, V_rows):
+    """:func:`rk4_trajectory`'s steps from ``x`` whose velocities ``V0`` = M(q)^-1 p are known
+    (the first stage of a step is ``_xdot(x, V)``, what :func:`rhs` computes after its solve):
+    ``traj[i]`` the state after step i, ``V_rows[i]`` its velocities for i < n - 1 (the solve of
+    the next step's first stage; the last row's is the caller's, e.g. the auxiliary stage's)."""
     m = x.shape[0]
-    out = np.empty((n, m))
     xs = np.empty(m)
     x = x * 1.0
+    V = V0
     for i in range(n):
-        k1 = rhs(t, x, u, env, mt)
+        k1 = _xdot(x, V, u, env, mt)
         for j in range(m):
             xs[j] = x[j] + 0.5 * h * k1[j]
         k2 = rhs(t + 0.5 * h, xs, u, env, mt)
@@ -616,8 +628,10 @@ def rk4_trajectory(t, x, u, env, mt, h, n):
         for j in range(m):
             x[j] = x[j] + (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         t = t + h
-        out[i] = x
-    return out
+        traj[i] = x
+        if i < n - 1:
+            V = velocities(x, mt)
+            V_rows[i] = V
 
 
 def motion(t, x, u, env, mt):
@@ -697,7 +711,8 @@ in-memory dispatchers instead of each loading the on-disk cache again (~0.5 s)."
 _KERNEL_FUNCTIONS = ("euler_dcm", "_cross", "_matvec", "_row_dot", "_solve_spd", "_omega_rows_flat", "_omega_rows",
                      "_omega_rows_gradient", "mass_matrix", "mass_factor", "mass_solve", "kinetic_gradient", "_loads",
                      "euler_rates", "generalized_forces", "_xdot", "rhs", "velocities", "rhs_quasi_rigid",
-                     "rhs_restrained", "_mass_rate_times_velocity", "accelerations", "rk4_trajectory", "motion", "auxiliary",
+                     "rhs_restrained", "_mass_rate_times_velocity", "accelerations", "rk4_trajectory", "rk4_steps", "motion",
+                     "auxiliary",
                      "velocities_rows", "rk4_trajectory_velocities")
 
 

@@ -4,8 +4,10 @@ The stages of :meth:`hale_sitl.runtime.plant.Plant.step`, in its order, for ``n_
 periods at once:
 
 1. actuators: y <- y + clip(k (target - y), -dmax, +dmax) (:mod:`.actuators`, the no-fault path);
-2. integration: ``n_sub`` RK4 steps (``dynamics.rk4_trajectory``), and V = M(q)^-1 p of every
-   physics step for the truth log (``dynamics.velocities_rows``);
+2. integration: ``n_sub`` RK4 steps (``dynamics.rk4_steps``, the steps of ``rk4_trajectory``), and
+   V = M(q)^-1 p of every physics step for the truth log: the solves the RK4 steps' first stages
+   and the auxiliary stage do anyway (the numbers ``dynamics.velocities_rows`` gives), and the
+   auxiliary stage's V is the next period's first stage's (one solve fewer per period);
 3. the checks of the new state alone (finite, tips, pitch, altitude);
 4. the environment at the new state: the tabulated ISA (:class:`~hale_sitl.environment.atmosphere.IsaTable`,
    the same interpolation) and the uniform wind;
@@ -42,7 +44,7 @@ from typing import NamedTuple
 import numpy as np
 
 from hale_sitl.model import dynamics
-from hale_sitl.model.dynamics import ENV_G, ENV_RHO, ENV_SOUND_SPEED, ENV_WIND, auxiliary, rk4_trajectory, velocities_rows
+from hale_sitl.model.dynamics import ENV_G, ENV_RHO, ENV_SOUND_SPEED, ENV_WIND, auxiliary, rk4_steps, velocities
 from hale_sitl.sensors.airdata import KELVIN
 from hale_sitl.sensors.wing import _readings_kernel
 
@@ -223,6 +225,10 @@ def run_periods(n_periods, k0, x, u, target, klag, dmax, wind, env, mt, pc, draw
     v = np.empty(3)
     wd = np.empty(3)
     i_gps = 0
+    m = xc.shape[0]
+    traj = np.empty((n_sub, m))
+    V_rows = np.empty((n_sub, mt.nV))
+    V_c = velocities(xc, mt)  # then the auxiliary stage's V of each period's new state: the same numbers
     for p in range(n_periods):
         k = k0 + p
         # 1. actuators (ActuatorModel.advance without faults)
@@ -235,7 +241,7 @@ def run_periods(n_periods, k0, x, u, target, klag, dmax, wind, env, mt, pc, draw
             un[i] = uc[i] + du
         # 2. integration from t = k n_sub h (Plant.step's time of the period's start)
         t = (k * n_sub) * h
-        traj = rk4_trajectory(t, xc, un, env_c, mt, h, n_sub)
+        rk4_steps(t, xc, V_c, un, env_c, mt, h, n_sub, traj, V_rows)
         xn = traj[n_sub - 1]
         # 3. checks of the state alone (screens; the plant's checks decide)
         for i in range(xn.shape[0]):
@@ -279,15 +285,16 @@ def run_periods(n_periods, k0, x, u, target, klag, dmax, wind, env, mt, pc, draw
         # the period is done: commit
         for i in range(n_sub):
             traj_out[p * n_sub + i] = traj[i]
-        if with_velocities:
-            Vr = velocities_rows(traj, mt)
-            for i in range(n_sub):
-                V_out[p * n_sub + i] = Vr[i]
+        if with_velocities:  # V of every physics step: the RK4 steps' first stages', the auxiliary stage's
+            for i in range(n_sub - 1):
+                V_out[p * n_sub + i] = V_rows[i]
+            V_out[p * n_sub + n_sub - 1] = V
         for i in range(n_in):
             uc[i] = un[i]
             u_out[p, i] = un[i]
         xc[:] = xn
         env_c[:] = env_n
+        V_c = V
         if not with_sensors:
             continue
         # 6. sensors (SensorSuite.kinematics, gps, imu, elastic, wing_sensors.read)
@@ -365,7 +372,7 @@ def compiled():
 
         k = dynamics.compiled()
         ns = dict(globals())
-        ns.update(rk4_trajectory=k.rk4_trajectory, velocities_rows=k.velocities_rows, auxiliary=k.auxiliary,
+        ns.update(rk4_steps=k.rk4_steps, velocities=k.velocities, auxiliary=k.auxiliary,
                   _readings_kernel=wing._compiled_kernel())
         out = types.SimpleNamespace()
         for name in _FUNCTIONS:
