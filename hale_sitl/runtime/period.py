@@ -382,5 +382,32 @@ def compiled():
             clone.__qualname__ = name
             ns[name] = numba.njit(cache=True)(clone)
             setattr(out, name, ns[name])
+        _drop_stale_cache([ns[name] for name in _FUNCTIONS], wing)
         _COMPILED = out
     return _COMPILED
+
+
+def _drop_stale_cache(dispatchers, wing) -> None:
+    """numba's on-disk cache of a function is keyed on its own source file only, but the compiled
+    period inlines the kernel of dynamics.py and the wing sensors' of wing.py: when any of the three
+    sources changed since the cache was written, empty it (the next call compiles again)."""
+    import hashlib
+    from pathlib import Path
+
+    digest = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in (dynamics, wing))
+                            + Path(__file__).read_bytes()).hexdigest()
+    try:
+        stamp = Path(dispatchers[0]._cache._cache_path) / "period_kernel_sources.sha256"
+    except AttributeError:  # another numba: no cache to check
+        return
+    try:
+        if stamp.read_text() == digest:
+            return
+    except OSError:
+        pass
+    for d in dispatchers:
+        d._cache.flush()
+    try:
+        stamp.write_text(digest)
+    except OSError:
+        pass
