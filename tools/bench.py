@@ -21,7 +21,9 @@ run (compare figures as ratios within a run: the machine is shared):
 * real-time mode step lateness p50 / p99 at 250 Hz over ``--span`` seconds.
 
 Usage: ``python tools/bench.py [--span 60] [--batch-s 20] [--lockstep-s 20] [--fly-s 20]
-[--modes full,rigid,estimated] [--json]`` (``--span 0 --lockstep-s 0 --fly-s 0``: skip those).
+[--modes full,rigid,estimated] [--json]`` (``--span 0 --lockstep-s 0 --fly-s 0``: skip those);
+``--batch-only``: the rhs and the batch plant alone, one JSON line, also of another tree
+(``PYTHONPATH=TREE python tools/bench.py --batch-only``: before / after in one session).
 """
 
 from __future__ import annotations
@@ -379,6 +381,36 @@ def closed_loop(feedback: str, sim_s: float, sensor_rate_hz: float = 250.0) -> d
     return out
 
 
+def batch_only(sim_s: float) -> dict:
+    """The rhs inside numba and ``Plant.run`` (sensors on; compiled periods where the tree has
+    them) for ``sim_s`` simulated seconds, two runs each without and with a truth log: real-time
+    factors per wall second and per CPU second of this process."""
+    import hale_sitl
+    from hale_sitl.model import dynamics
+    from hale_sitl.model.model import FlexibleAircraft
+    from hale_sitl.runtime.plant import PlantConfig, make_plant
+
+    fa = FlexibleAircraft.from_file()
+    plant = make_plant(PlantConfig(), fa=fa)
+    k = dynamics.compiled()
+    res = {"tree": str(Path(hale_sitl.__file__).resolve().parents[1]), "load_before": load_average(),
+           "rhs_in_kernel_us": round(rhs_in_kernel_us(k, plant.x, plant.trim.u0, plant.env, fa.tensors), 2)}
+    for key in ("no_truth_log", "truth_log"):
+        res[key] = {"wall": [], "cpu": []}
+    for _ in range(2):
+        for key in ("no_truth_log", "truth_log"):
+            with tempfile.TemporaryDirectory() as log_dir:
+                plant = make_plant(PlantConfig(), fa=fa, log_dir=log_dir if key == "truth_log" else None)
+                plant.run(0.2)
+                w0, c0 = time.monotonic(), time.process_time()
+                plant.run(sim_s)
+                res[key]["wall"].append(round(sim_s / (time.monotonic() - w0), 2))
+                res[key]["cpu"].append(round(sim_s / (time.process_time() - c0), 2))
+                plant.close()
+    res["load_after"] = load_average()
+    return res
+
+
 # ------------------------------------------------------------------ main
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -390,7 +422,14 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON document instead of a table")
     ap.add_argument("--fly-only", action="store_true",
                     help="only the closed-loop runs (e.g. of another tree: PYTHONPATH=TREE python tools/bench.py --fly-only)")
+    ap.add_argument("--batch-only", action="store_true",
+                    help="only the rhs and the batch plant (Plant.run, two runs each, wall and CPU): one JSON line; "
+                         "e.g. of another tree, for a before/after in one session: PYTHONPATH=TREE python "
+                         "tools/bench.py --batch-only")
     args = ap.parse_args(argv)
+    if args.batch_only:
+        print(json.dumps(batch_only(args.batch_s)))
+        return 0
     if args.fly_only:
         res = {"machine": machine(), "load_before": load_average(), "fly_fast": {}}
         for mode in [m for m in args.modes.split(",") if m]:
