@@ -21,6 +21,11 @@ steps of ``h``; JSBSim's run order, each stage handing the next a record):
    them (airspeed, Mach) (:class:`DivergenceError`);
 6. sensors read the :class:`Auxiliary` record (nothing else is shared).
 
+:meth:`Plant.run` without a controller does the same stages for up to a second of periods in
+one compiled call (:mod:`hale_sitl.runtime.period`), with the same numbers: the same truth log
+bit for bit and the same sensor streams (tests/test_compiled_period.py against one
+:meth:`Plant.step` per period, tests/test_speed_bit_identity.py against main's code).
+
 Physics rate.  The fastest modes of the linearised complete model at the
 default trim are the second bending/torsion pairs: 129 rad/s (damping ratio
 8e-4) with the draft aircraft data, 114 rad/s (2.7e-3) with the calibrated
@@ -419,7 +424,9 @@ class Plant:
         :attr:`output`); the same truth log, sensor streams and output as one :meth:`step` per
         period.  Periods with a disturbance, an output filter or an actuator fault active run
         through :meth:`step`.  ``sample_log``: a list that receives the compiled periods' sensor
-        rows (arrays (periods, columns), columns :func:`sample_names`).
+        rows (arrays (periods, columns), columns :meth:`sample_names`).  On a
+        :class:`DivergenceError` the state, time, counters and truth log are those of the
+        per-period path; :attr:`output` is the last one :meth:`step` made.
         """
         n = int(round(duration_s / self.dt))
         if controller is not None or not self.compiled_period:
