@@ -125,9 +125,10 @@ def in_kernel_us(f, args, n=2000):
 
 def compiled_period_us(plant, sim_s=2.0) -> dict:
     """us per sensor period of ``Plant.run``'s compiled periods (hale_sitl/runtime/period.py) and
-    of its parts inside numba: the RK4 sub-steps, the auxiliary stage, V of every physics step (truth
-    log only), and the rest (actuators, checks, environment, sensors with their noise, the truth
-    rows, the Python around the calls) as the remainder.  Thread CPU time, best of two runs."""
+    of its parts inside numba: the RK4 sub-steps, the auxiliary stage (which also gives the truth
+    log's V rows and the next period's first solve), and the rest (actuators, checks, environment,
+    sensors with their noise, the truth rows, the Python around the calls) as the remainder.
+    Thread CPU time, best of two runs."""
     import numpy as np
 
     from hale_sitl.model import dynamics
@@ -141,10 +142,10 @@ def compiled_period_us(plant, sim_s=2.0) -> dict:
         plant.run(sim_s)
         total = min(total, (time.thread_time() - t0) / periods * 1e6)
     x, u, env, h = plant.x, plant.actuators.u, plant.env, plant.h
-    out = {"physics_rk4": in_kernel_us(k.rk4_trajectory, (0.0, x, u, env, mt, h, n)),
+    traj, V_rows = np.empty((n, x.size)), np.empty((n, mt.nV))
+    # the period's RK4 steps start from the velocities the previous auxiliary stage solved for
+    out = {"physics_rk4": in_kernel_us(k.rk4_steps, (0.0, x, k.velocities(x, mt), u, env, mt, h, n, traj, V_rows)),
            "auxiliary": in_kernel_us(k.auxiliary, (0.0, x, u, env, mt))}
-    if plant.recorder is not None:
-        out["truth_V_rows"] = in_kernel_us(k.velocities_rows, (np.tile(x, (n, 1)), mt))
     out["rest"] = max(total - sum(out.values()), 0.0)
     return {"total": total, **out}
 
