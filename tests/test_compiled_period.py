@@ -179,3 +179,21 @@ def test_noise_take_is_the_draws_one_by_one(fa):
     zb.restore(snap)
     assert np.array_equal(np.vstack([zb.take(7), zb.take(593)]), one)
     assert np.array_equal(za._draw(), zb._draw())
+
+
+def test_the_compiled_periods_cache_is_dropped_when_a_kernel_source_changes(tmp_path):
+    """numba keys a cache on the function's own file; the period inlines dynamics.py and wing.py."""
+    from types import SimpleNamespace
+
+    from hale_sitl.sensors import wing
+
+    flushed = []
+    fake = [SimpleNamespace(_cache=SimpleNamespace(_cache_path=str(tmp_path), flush=lambda i=i: flushed.append(i)))
+            for i in range(3)]
+    period._drop_stale_cache(fake, wing)  # no stamp yet: dropped, stamped
+    assert flushed == [0, 1, 2]
+    period._drop_stale_cache(fake, wing)  # the same sources: kept
+    assert flushed == [0, 1, 2]
+    (tmp_path / "period_kernel_sources.sha256").write_text("an older kernel")
+    period._drop_stale_cache(fake, wing)
+    assert flushed == [0, 1, 2, 0, 1, 2]
