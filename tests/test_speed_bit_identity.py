@@ -79,3 +79,42 @@ def test_flight_uses_the_compiled_periods():
     log = []
     plant.run(0.1, sample_log=log)
     assert plant.compiled_period and sum(len(r) for r in log) == 24
+
+
+def test_kernel_is_the_reference_commits_bit_for_bit():
+    """rhs, auxiliary stage and RK4 steps of this tree's compiled kernel against main's at the
+    reference commit (its dynamics.py compiled here, without cache), on random states with uniform
+    and per-point wind: the same numbers to the bit."""
+    import types
+
+    import numba
+
+    from hale_sitl.model import dynamics
+    from hale_sitl.model.model import FlexibleAircraft
+
+    try:
+        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{REFERENCE_COMMIT}:hale_sitl/model/dynamics.py"],
+                             capture_output=True, check=True, timeout=60, text=True).stdout
+    except (OSError, subprocess.SubprocessError):
+        pytest.skip(f"reference commit {REFERENCE_COMMIT[:7]} not in this repository")
+    old = types.ModuleType("dynamics_reference")
+    exec(compile(src, "dynamics_reference.py", "exec"), old.__dict__)
+    ns, ko = dict(vars(old)), types.SimpleNamespace()
+    for name in old._KERNEL_FUNCTIONS:
+        f = getattr(old, name)
+        ns[name] = numba.njit(types.FunctionType(f.__code__, ns, name, f.__defaults__, f.__closure__))
+        setattr(ko, name, ns[name])
+    kn = dynamics.compiled()
+    fa = FlexibleAircraft.from_file()
+    mt = fa.tensors
+    plant = make_plant(PlantConfig(), fa=fa)
+    rng = np.random.default_rng(9)
+    for i in range(300):
+        x = plant.x + rng.normal(size=plant.x.size) * np.abs(plant.x + 0.1) * 0.05
+        u = plant.actuators.u * (1 + 0.1 * rng.normal(size=7))
+        env = plant.env if i % 2 else np.concatenate((plant.env, rng.normal(size=3 * mt.n_strips)))
+        assert kn.rhs(0.0, x, u, env, mt).tobytes() == ko.rhs(0.0, x, u, env, mt).tobytes()
+        for a, b in zip(kn.auxiliary(0.0, x, u, env, mt), ko.auxiliary(0.0, x, u, env, mt)):
+            assert a.tobytes() == b.tobytes()
+        assert (kn.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2).tobytes()
+                == ko.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2).tobytes())
