@@ -143,8 +143,11 @@ def compiled_period_us(plant, sim_s=2.0) -> dict:
         total = min(total, (time.thread_time() - t0) / periods * 1e6)
     x, u, env, h = plant.x, plant.actuators.u, plant.env, plant.h
     traj, V_rows = np.empty((n, x.size)), np.empty((n, mt.nV))
-    # the period's RK4 steps start from the velocities the previous auxiliary stage solved for
-    out = {"physics_rk4": in_kernel_us(k.rk4_steps, (0.0, x, k.velocities(x, mt), u, env, mt, h, n, traj, V_rows)),
+    # the period's RK4 steps start from the velocities (and, inputs held, the x_dot) of the previous
+    # auxiliary stage
+    xdot = k.rhs(0.0, x, u, env, mt)  # with held inputs the first stage is the auxiliary stage's x_dot
+    out = {"physics_rk4": in_kernel_us(k.rk4_steps, (0.0, x, k.velocities(x, mt), u, env, mt, h, n, traj, V_rows,
+                                                     xdot, True)),
            "auxiliary": in_kernel_us(k.auxiliary, (0.0, x, u, env, mt))}
     out["rest"] = max(total - sum(out.values()), 0.0)
     return {"total": total, **out}

@@ -601,21 +601,23 @@ def rk4_trajectory(t, x, u, env, mt, h, n):
     """
     out = np.empty((n, x.shape[0]))
     V_rows = np.empty((n, mt.nV))
-    rk4_steps(t, x, velocities(x, mt), u, env, mt, h, n, out, V_rows)
+    rk4_steps(t, x, velocities(x, mt), u, env, mt, h, n, out, V_rows, out[0], False)
     return out
 
 
-def rk4_steps(t, x, V0, u, env, mt, h, n, traj, V_rows):
+def rk4_steps(t, x, V0, u, env, mt, h, n, traj, V_rows, xdot0, xdot0_known):
     """:func:`rk4_trajectory`'s steps from ``x`` whose velocities ``V0`` = M(q)^-1 p are known
     (the first stage of a step is ``_xdot(x, V)``, what :func:`rhs` computes after its solve):
     ``traj[i]`` the state after step i, ``V_rows[i]`` its velocities for i < n - 1 (the solve of
-    the next step's first stage; the last row's is the caller's, e.g. the auxiliary stage's)."""
+    the next step's first stage; the last row's is the caller's, e.g. the auxiliary stage's).
+    ``xdot0_known``: ``xdot0`` is dx/dt at ``x`` with these u and env, the first stage itself
+    (e.g. the auxiliary stage's x_dot when the inputs did not change)."""
     m = x.shape[0]
     xs = np.empty(m)
     x = x * 1.0
     V = V0
     for i in range(n):
-        k1 = _xdot(x, V, u, env, mt)
+        k1 = xdot0 if i == 0 and xdot0_known else _xdot(x, V, u, env, mt)
         for j in range(m):
             xs[j] = x[j] + 0.5 * h * k1[j]
         k2 = rhs(t + 0.5 * h, xs, u, env, mt)

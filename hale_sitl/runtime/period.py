@@ -7,7 +7,9 @@ periods at once:
 2. integration: ``n_sub`` RK4 steps (``dynamics.rk4_steps``, the steps of ``rk4_trajectory``), and
    V = M(q)^-1 p of every physics step for the truth log: the solves the RK4 steps' first stages
    and the auxiliary stage do anyway (the numbers ``dynamics.velocities_rows`` gives), and the
-   auxiliary stage's V is the next period's first stage's (one solve fewer per period);
+   auxiliary stage's V is the next period's first stage's (one solve fewer per period), and its
+   x_dot the next period's whole first stage when the inputs did not change (one right-hand side
+   fewer: in batch the held command's lag settles to a fixed point);
 3. the checks of the new state alone (finite, tips, pitch, altitude);
 4. the environment at the new state: the tabulated ISA (:class:`~hale_sitl.environment.atmosphere.IsaTable`,
    the same interpolation) and the uniform wind;
@@ -229,6 +231,7 @@ def run_periods(n_periods, k0, x, u, target, klag, dmax, wind, env, mt, pc, draw
     traj = np.empty((n_sub, m))
     V_rows = np.empty((n_sub, mt.nV))
     V_c = velocities(xc, mt)  # then the auxiliary stage's V of each period's new state: the same numbers
+    xdot_c = np.zeros(m)  # the auxiliary stage's x_dot of the state (valid from the second period on)
     for p in range(n_periods):
         k = k0 + p
         # 1. actuators (ActuatorModel.advance without faults)
@@ -241,7 +244,13 @@ def run_periods(n_periods, k0, x, u, target, klag, dmax, wind, env, mt, pc, draw
             un[i] = uc[i] + du
         # 2. integration from t = k n_sub h (Plant.step's time of the period's start)
         t = (k * n_sub) * h
-        rk4_steps(t, xc, V_c, un, env_c, mt, h, n_sub, traj, V_rows)
+        # the auxiliary stage's x_dot is the first RK4 stage when the inputs did not change (bit for
+        # bit: held commands settle to a fixed point of the lag within a few periods)
+        same = p > 0
+        for i in range(n_in):
+            if not (un[i] == uc[i] and math.copysign(1.0, un[i]) == math.copysign(1.0, uc[i])):
+                same = False
+        rk4_steps(t, xc, V_c, un, env_c, mt, h, n_sub, traj, V_rows, xdot_c, same)
         xn = traj[n_sub - 1]
         # 3. checks of the state alone (screens; the plant's checks decide)
         for i in range(xn.shape[0]):
@@ -295,6 +304,7 @@ def run_periods(n_periods, k0, x, u, target, klag, dmax, wind, env, mt, pc, draw
         xc[:] = xn
         env_c[:] = env_n
         V_c = V
+        xdot_c[:] = xdot
         if not with_sensors:
             continue
         # 6. sensors (SensorSuite.kinematics, gps, imu, elastic, wing_sensors.read)
