@@ -172,7 +172,8 @@ def mass_factor(qb, mt):
 
     Returns ``(R, Y, Ls, ds)``: R(q) flattened (:func:`_omega_rows_flat`),
     Y = Lc^-1 B (nc, 3) and the LDL^T of the 3 x 3 Schur complement
-    S = W - Y^T Dc^-1 Y (Ls unit lower, ds its pivots).  A non-positive
+    S = W - Y^T Dc^-1 Y (Ls unit lower, ds its pivots), Y, Ls and ds views of one array (the
+    Schur complement is factored in the place of Ls).  A non-positive
     pivot (a singular M or a non-finite state) raises ZeroDivisionError or
     gives non-finite numbers, which the callers check.  No conjugation: the
     complex-symmetric matrices of the complex step work too."""
@@ -180,30 +181,31 @@ def mass_factor(qb, mt):
     ic, Lc, dci = mt.i_c, mt.Lc, mt.dc_inv
     nc = ic.shape[0]
     R = _omega_rows_flat(qb, mt)
-    Y = np.empty((nc, 3), qb.dtype)
+    buf = np.empty((nc + 7, 3), qb.dtype)  # rows: Y (nc), Ls (3, S first), ds (1), unused (3)
+    Y, Ls, ds = buf[0:nc], buf[nc:nc + 3], buf[nc + 3]
     for r in range(3):  # forward substitution Lc Y = B, B[i, r] = R[r, ic[i]]
         for i in range(nc):
             acc = R[r * nV + ic[i]]
             for k in range(i):
                 acc -= Lc[i, k] * Y[k, r]
             Y[i, r] = acc
-    S = np.empty((3, 3), qb.dtype)
-    for r in range(3):
-        for c in range(r + 1):
-            acc = R[r * nV + w0 + c]
-            for i in range(nc):
-                acc -= Y[i, r] * Y[i, c] * dci[i]
-            S[r, c] = acc
-    ds = np.empty(3, qb.dtype)
-    Ls = np.zeros((3, 3), qb.dtype)
-    for j in range(3):
-        dj = S[j, j]
+    for r in range(3):  # S, lower triangle, in the place of Ls
+        for c in range(3):
+            if c <= r:
+                acc = R[r * nV + w0 + c]
+                for i in range(nc):
+                    acc -= Y[i, r] * Y[i, c] * dci[i]
+                Ls[r, c] = acc
+            else:
+                Ls[r, c] = 0.0
+    for j in range(3):  # LDL^T of S: each entry of S read before its place takes L's
+        dj = Ls[j, j]
         for k in range(j):
             dj -= Ls[j, k] * Ls[j, k] * ds[k]
         ds[j] = dj
         Ls[j, j] = 1.0
         for i in range(j + 1, 3):
-            lij = S[i, j]
+            lij = Ls[i, j]
             for k in range(j):
                 lij -= Ls[i, k] * Ls[j, k] * ds[k]
             Ls[i, j] = lij / dj
@@ -216,13 +218,13 @@ def mass_solve(factor, b, mt):
     nV, w0 = mt.nV, mt.V_w
     ic, Lc, dci = mt.i_c, mt.Lc, mt.dc_inv
     nc = ic.shape[0]
-    z = np.empty(nc, b.dtype)
+    buf = np.empty(nc + 3 + nV, b.dtype)  # z, V_omega, V: one array
+    z, vw, V = buf[0:nc], buf[nc:nc + 3], buf[nc + 3:]
     for i in range(nc):  # z = Lc^-1 b_c
         acc = b[ic[i]]
         for k in range(i):
             acc -= Lc[i, k] * z[k]
         z[i] = acc
-    vw = np.empty(3, z.dtype)
     for r in range(3):  # Schur right-hand side b_w - Y^T Dc^-1 z, then Ls^-1
         acc = b[w0 + r]
         for i in range(nc):
@@ -240,7 +242,6 @@ def mass_solve(factor, b, mt):
     for i in range(nc - 1, -1, -1):
         for k in range(i + 1, nc):
             z[i] -= Lc[k, i] * z[k]
-    V = np.empty(nV, z.dtype)
     for i in range(nc):
         V[ic[i]] = z[i]
     for r in range(3):
@@ -287,8 +288,10 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     """Resultants F, M (body axes) and generalized forces Q, Theta, Eq. (12).
 
     Aerodynamic strips (Eqs. 13-21), the eight engines and gravity (Eq. 22).
-    One explicit loop over the loaded points: compiled by numba it runs
-    without temporaries (the hot path of the plant).
+    Explicit loops over the loaded points, compiled by numba without temporaries (the hot path of
+    the plant), in three passes over the strips so that the processor overlaps many strips' long
+    dependency chains (the inflow, then arctan, then the forces): every strip's arithmetic and
+    the order of the sums over the points are those of one loop, the numbers are the same.
     """
     ns = mt.n_strips
     n_pts = mt.rx.shape[0]
@@ -303,50 +306,66 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     va2 = v_b[2] - (C[2, 0] * env[3] + C[2, 1] * env[4] + C[2, 2] * env[5])
     beta_c = 1.0 / np.sqrt(1.0 - (va0 * va0 + va1 * va1 + va2 * va2) / (a_sound * a_sound))  # compressibility
     per_point = env.shape[0] >= ENV_POINT_WIND + 3 * ns  # a wind for every aerodynamic point
-    F = np.zeros(3) + zero
-    M = np.zeros(3) + zero
-    Q = np.zeros(nq) + zero
-    Th = np.zeros(nt) + zero
-    for k in range(n_pts):
-        cx, cy, cz = mt.Cx[k], mt.Cy[k], mt.Cz[k]  # rows of C_i: component axes from body axes
+    # one array for the results F, M, Q, Theta (zeros) and the per-strip intermediates of the
+    # passes (deformed z of the point, forward and normal inflow components, |v_bar|^2, the angle
+    # of attack): one allocation
+    base = np.zeros(6 + nq + nt + 5 * ns) + zero
+    F, M, Q, Th = base[0:3], base[3:6], base[6:6 + nq], base[6 + nq:6 + nq + nt]
+    o = 6 + nq + nt
+    w_rz, w_b, w_an = base[o:o + ns], base[o + ns:o + 2 * ns], base[o + 2 * ns:o + 3 * ns]
+    w_u2, w_alpha = base[o + 3 * ns:o + 4 * ns], base[o + 4 * ns:o + 5 * ns]
+    # the tensors as local arrays, indexed by (point, component) in the loops: no row views
+    Cx, Cy, Cz, Ub, Pt = mt.Cx, mt.Cy, mt.Cz, mt.Ub, mt.Pt
+    fwd, nrm, hinge, G_ctrl = mt.fwd, mt.nrm, mt.hinge, mt.G_ctrl
+    om0, om1, om2 = omega_b[0], omega_b[1], omega_b[2]
+    for k in range(ns):
+        # --- pass 1: the inflow of every aerodynamic strip at its quarter chord
         w_el = zero
         wdot = zero
         for j in range(nq):
-            w_el += mt.Ub[k, j] * qb[j]
-            wdot += mt.Ub[k, j] * sb[j]
+            w_el += Ub[k, j] * qb[j]
+            wdot += Ub[k, j] * sb[j]
         rx, ry, rz0 = mt.rx[k], mt.ry[k], mt.rz[k]
         rz = rz0 + w_el  # r + U q: bending moves the point along z_i
+        psi = zero
+        psidot = zero
+        for j in range(nt):
+            psi += Pt[k, j] * xi[j]
+            psidot += Pt[k, j] * eta[j]
+        if per_point:  # the wind at this strip's own point: v - C w_k (same operations as va)
+            e = ENV_POINT_WIND + 3 * k
+            wa0 = v_b[0] - (C[0, 0] * env[e] + C[0, 1] * env[e + 1] + C[0, 2] * env[e + 2])
+            wa1 = v_b[1] - (C[1, 0] * env[e] + C[1, 1] * env[e + 1] + C[1, 2] * env[e + 2])
+            wa2 = v_b[2] - (C[2, 0] * env[e] + C[2, 1] * env[e + 1] + C[2, 2] * env[e + 2])
+        else:
+            wa0, wa1, wa2 = va0, va1, va2
+        # rows of C_i (component axes from body axes): Cx[k], Cy[k], Cz[k]
+        vx = Cx[k, 0] * wa0 + Cx[k, 1] * wa1 + Cx[k, 2] * wa2
+        vy = Cy[k, 0] * wa0 + Cy[k, 1] * wa1 + Cy[k, 2] * wa2
+        vz = Cz[k, 0] * wa0 + Cz[k, 1] * wa1 + Cz[k, 2] * wa2
+        wx = Cx[k, 0] * om0 + Cx[k, 1] * om1 + Cx[k, 2] * om2
+        wy = Cy[k, 0] * om0 + Cy[k, 1] * om1 + Cy[k, 2] * om2
+        wz = Cz[k, 0] * om0 + Cz[k, 1] * om1 + Cz[k, 2] * om2
+        # v_bar = C_i v + (C_i omega) x (r + u) + U s + (e_y x r) Psi eta, Eq. (5)
+        ux = vx + wy * rz - wz * ry + psidot * rz0
+        uy = vy + wz * rx - wx * rz
+        uz = vz + wx * ry - wy * rx + wdot - psidot * rx
+        w_rz[k] = rz
+        w_b[k] = fwd[k, 0] * ux + fwd[k, 1] * uy + fwd[k, 2] * uz  # forward component
+        w_an[k] = -(nrm[k, 0] * ux + nrm[k, 1] * uy + nrm[k, 2] * uz)  # flow from the lift side
+        w_u2[k] = ux * ux + uy * uy + uz * uz
+        w_alpha[k] = mt.twist_sign[k] * psi
+    for k in range(ns):  # --- pass 2: the local angle of attack, Eqs. (14), (17), (19), (21)
+        w_alpha[k] = np.arctan(w_an[k] / w_b[k]) + w_alpha[k]
+    for k in range(n_pts):
+        # --- pass 3: the forces of every point, summed in the order of the points
+        rx, ry, rz0 = mt.rx[k], mt.ry[k], mt.rz[k]
         if k < ns:
-            # --- aerodynamic strip at its quarter chord
-            psi = zero
-            psidot = zero
-            for j in range(nt):
-                psi += mt.Pt[k, j] * xi[j]
-                psidot += mt.Pt[k, j] * eta[j]
-            if per_point:  # the wind at this strip's own point: v - C w_k (same operations as va)
-                o = ENV_POINT_WIND + 3 * k
-                wa0 = v_b[0] - (C[0, 0] * env[o] + C[0, 1] * env[o + 1] + C[0, 2] * env[o + 2])
-                wa1 = v_b[1] - (C[1, 0] * env[o] + C[1, 1] * env[o + 1] + C[1, 2] * env[o + 2])
-                wa2 = v_b[2] - (C[2, 0] * env[o] + C[2, 1] * env[o + 1] + C[2, 2] * env[o + 2])
-            else:
-                wa0, wa1, wa2 = va0, va1, va2
-            vx = cx[0] * wa0 + cx[1] * wa1 + cx[2] * wa2
-            vy = cy[0] * wa0 + cy[1] * wa1 + cy[2] * wa2
-            vz = cz[0] * wa0 + cz[1] * wa1 + cz[2] * wa2
-            wx = cx[0] * omega_b[0] + cx[1] * omega_b[1] + cx[2] * omega_b[2]
-            wy = cy[0] * omega_b[0] + cy[1] * omega_b[1] + cy[2] * omega_b[2]
-            wz = cz[0] * omega_b[0] + cz[1] * omega_b[1] + cz[2] * omega_b[2]
-            # v_bar = C_i v + (C_i omega) x (r + u) + U s + (e_y x r) Psi eta, Eq. (5)
-            ux = vx + wy * rz - wz * ry + psidot * rz0
-            uy = vy + wz * rx - wx * rz
-            uz = vz + wx * ry - wy * rx + wdot - psidot * rx
-            f, n = mt.fwd[k], mt.nrm[k]
-            b = f[0] * ux + f[1] * uy + f[2] * uz  # forward component
-            an = -(n[0] * ux + n[1] * uy + n[2] * uz)  # flow from the lift side
-            alpha = np.arctan(an / b) + mt.twist_sign[k] * psi  # Eqs. (14), (17), (19), (21)
-            qcw = 0.5 * rho * (ux * ux + uy * uy + uz * uz) * mt.chord[k] * mt.width[k]
-            gc = mt.G_ctrl[k]
-            CL = beta_c * (mt.CL0[k] + mt.CLa[k] * alpha) + gc[0] * u[4] + gc[1] * u[5] + gc[2] * u[6]
+            rz = w_rz[k]
+            b, an, alpha = w_b[k], w_an[k], w_alpha[k]
+            qcw = 0.5 * rho * w_u2[k] * mt.chord[k] * mt.width[k]
+            CL = (beta_c * (mt.CL0[k] + mt.CLa[k] * alpha) + G_ctrl[k, 0] * u[4] + G_ctrl[k, 1] * u[5]
+                  + G_ctrl[k, 2] * u[6])
             lift = qcw * CL  # Eqs. (15), (17), (19), (21)
             drag = qcw * (mt.CD0[k] + mt.CDa[k] * alpha)
             if mt.aero_paper:  # Eqs. (13), (16), (18), (20) as written: force axes rotated by alpha, twist included
@@ -357,37 +376,60 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
                 vp = np.sqrt(an * an + b * b)
                 cf = (lift * an - drag * b) / vp  # along fwd
                 cn = (lift * b + drag * an) / vp  # along nrm
-            fx = cf * f[0] + cn * n[0]
-            fy = cf * f[1] + cn * n[1]
-            fz = cf * f[2] + cn * n[2]
+            fx = cf * fwd[k, 0] + cn * nrm[k, 0]
+            fy = cf * fwd[k, 1] + cn * nrm[k, 1]
+            fz = cf * fwd[k, 2] + cn * nrm[k, 2]
             mac = qcw * mt.chord[k] * mt.Cm[k]  # section moment about the nose-up axis
-            h = mt.hinge[k]
-            mx, my, mz = mac * h[0], mac * h[1], mac * h[2]
+            mx, my, mz = mac * hinge[k, 0], mac * hinge[k, 1], mac * hinge[k, 2]
         else:
             # --- engine: thrust T_j along body x, i.e. C_i [T, 0, 0] in component axes
+            w_el = zero
+            for j in range(nq):
+                w_el += Ub[k, j] * qb[j]
+            rz = rz0 + w_el
             T = u[mt.engine_pair[k - ns]]
-            fx, fy, fz = T * cx[0], T * cy[0], T * cz[0]
+            fx, fy, fz = T * Cx[k, 0], T * Cy[k, 0], T * Cz[k, 0]
             mx = my = mz = zero
         # Eq. (12): F += C_i^T f, M += C_i^T ((r + u) x f + m), Q += U^T f_z, Theta += Psi^T (r x f + m)_y
         mcx = ry * fz - rz * fy + mx
         mcy = rz * fx - rx * fz + my
         mcz = rx * fy - ry * fx + mz
         for i in range(3):
-            F[i] += cx[i] * fx + cy[i] * fy + cz[i] * fz
-            M[i] += cx[i] * mcx + cy[i] * mcy + cz[i] * mcz
+            F[i] += Cx[k, i] * fx + Cy[k, i] * fy + Cz[k, i] * fz
+            M[i] += Cx[k, i] * mcx + Cy[k, i] * mcy + Cz[k, i] * mcz
         for j in range(nq):
-            Q[j] += mt.Ub[k, j] * fz
+            Q[j] += Ub[k, j] * fz
         t_y = rz0 * fx - rx * fz + my  # Theta uses the undeformed r (Eq. 12)
         for j in range(nt):
-            Th[j] += mt.Pt[k, j] * t_y
-    # --- gravity, Eq. (22): g in body axes is the third column of C times g
-    g_b = C[:, 2] * g
-    F = F + mt.mass_kg * g_b
-    s = mt.s0 + _matvec(mt.S1, qb)  # first moment of the deformed aircraft
-    M = M + _cross(s, g_b)
-    Q = Q + _matvec(mt.GQ, g_b)
-    Th = Th + _matvec(mt.GT, g_b)
+            Th[j] += Pt[k, j] * t_y
+    # --- gravity, Eq. (22): g in body axes is the third column of C times g; in place, the
+    # operations of F + m g_b, s = s0 + S1 q, M + s x g_b, Q + GQ g_b, Theta + GT g_b (the sums
+    # of _matvec: from 0 + 0 x_0, left to right)
+    gb0, gb1, gb2 = C[0, 2] * g, C[1, 2] * g, C[2, 2] * g
+    F[0] = F[0] + mt.mass_kg * gb0
+    F[1] = F[1] + mt.mass_kg * gb1
+    F[2] = F[2] + mt.mass_kg * gb2
+    S1 = mt.S1
+    s0 = mt.s0[0] + _row_dot(S1, 0, qb)  # first moment of the deformed aircraft
+    s1 = mt.s0[1] + _row_dot(S1, 1, qb)
+    s2 = mt.s0[2] + _row_dot(S1, 2, qb)
+    M[0] = M[0] + (s1 * gb2 - s2 * gb1)
+    M[1] = M[1] + (s2 * gb0 - s0 * gb2)
+    M[2] = M[2] + (s0 * gb1 - s1 * gb0)
+    for j in range(nq):
+        Q[j] = Q[j] + ((0.0 + 0.0 * gb0) + mt.GQ[j, 0] * gb0 + mt.GQ[j, 1] * gb1 + mt.GQ[j, 2] * gb2)
+    for j in range(nt):
+        Th[j] = Th[j] + ((0.0 + 0.0 * gb0) + mt.GT[j, 0] * gb0 + mt.GT[j, 1] * gb1 + mt.GT[j, 2] * gb2)
     return F, M, Q, Th
+
+
+def _row_dot(A, i, x):
+    """(A @ x)[i] as :func:`_matvec` sums it (from 0 + 0 x_0, left to right), without an array."""
+    m = A.shape[1]
+    acc = 0.0 + 0.0 * x[0] if m else 0.0
+    for j in range(m):
+        acc += A[i, j] * x[j]
+    return acc
 
 
 def generalized_forces(pos, V, u, env, mt):
@@ -554,14 +596,28 @@ def rk4_trajectory(t, x, u, env, mt, h, n):
     Returns the (n, len(x)) states after each step.  In the compiled
     namespace the whole sub-stepping loop is one call, so the aircraft
     tensors cross the Python/numba boundary once per sensor period instead
-    of four times per physics step.
+    of four times per physics step.  (:func:`rk4_steps` with the velocities of
+    ``x``: the same numbers.)
     """
+    out = np.empty((n, x.shape[0]))
+    V_rows = np.empty((n, mt.nV))
+    rk4_steps(t, x, velocities(x, mt), u, env, mt, h, n, out, V_rows, out[0], False)
+    return out
+
+
+def rk4_steps(t, x, V0, u, env, mt, h, n, traj, V_rows, xdot0, xdot0_known):
+    """:func:`rk4_trajectory`'s steps from ``x`` whose velocities ``V0`` = M(q)^-1 p are known
+    (the first stage of a step is ``_xdot(x, V)``, what :func:`rhs` computes after its solve):
+    ``traj[i]`` the state after step i, ``V_rows[i]`` its velocities for i < n - 1 (the solve of
+    the next step's first stage; the last row's is the caller's, e.g. the auxiliary stage's).
+    ``xdot0_known``: ``xdot0`` is dx/dt at ``x`` with these u and env, the first stage itself
+    (e.g. the auxiliary stage's x_dot when the inputs did not change)."""
     m = x.shape[0]
-    out = np.empty((n, m))
     xs = np.empty(m)
     x = x * 1.0
+    V = V0
     for i in range(n):
-        k1 = rhs(t, x, u, env, mt)
+        k1 = xdot0 if i == 0 and xdot0_known else _xdot(x, V, u, env, mt)
         for j in range(m):
             xs[j] = x[j] + 0.5 * h * k1[j]
         k2 = rhs(t + 0.5 * h, xs, u, env, mt)
@@ -574,8 +630,10 @@ def rk4_trajectory(t, x, u, env, mt, h, n):
         for j in range(m):
             x[j] = x[j] + (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         t = t + h
-        out[i] = x
-    return out
+        traj[i] = x
+        if i < n - 1:
+            V = velocities(x, mt)
+            V_rows[i] = V
 
 
 def motion(t, x, u, env, mt):
@@ -652,10 +710,11 @@ as one: it holds only compiled functions (no state, nothing a caller can change 
 see: the functions take every input as an argument), it is set once and never replaced, and
 building it twice would only compile twice.  It is a memo so that every caller shares numba's
 in-memory dispatchers instead of each loading the on-disk cache again (~0.5 s)."""
-_KERNEL_FUNCTIONS = ("euler_dcm", "_cross", "_matvec", "_solve_spd", "_omega_rows_flat", "_omega_rows",
+_KERNEL_FUNCTIONS = ("euler_dcm", "_cross", "_matvec", "_row_dot", "_solve_spd", "_omega_rows_flat", "_omega_rows",
                      "_omega_rows_gradient", "mass_matrix", "mass_factor", "mass_solve", "kinetic_gradient", "_loads",
                      "euler_rates", "generalized_forces", "_xdot", "rhs", "velocities", "rhs_quasi_rigid",
-                     "rhs_restrained", "_mass_rate_times_velocity", "accelerations", "rk4_trajectory", "motion", "auxiliary",
+                     "rhs_restrained", "_mass_rate_times_velocity", "accelerations", "rk4_trajectory", "rk4_steps", "motion",
+                     "auxiliary",
                      "velocities_rows", "rk4_trajectory_velocities")
 
 
