@@ -12,14 +12,23 @@ published calibration targets:
   engines, wing pods, fuselage pod, tail) and the pod's own inertia are
   solved by bounded linear least squares for each trial geometry;
 * Tables 1 and 2 (complete and quasi-rigid trims) and Table 5 (restrained
-  eigenvalues) -- nonlinear least squares over geometry and aerodynamics.
+  eigenvalues) -- nonlinear least squares over geometry and aerodynamics
+  (weighted --trim-weight and --t5-weight against the rest), with the tailplane's
+  rigging incidence and the wing's washout as design freedoms (--design-freedoms);
+* design requirements, not fits: static margin >= 0.10 mean chords; wing pods
+  balanced on the elastic axis and the section centre of mass >= 2 cm ahead of
+  it; the complete model's torsion roots within 4.5 % of the restrained ones at
+  50 m/s and every elastic root stable at 40, 50, 60 and 66 m/s (issue 11).
 
 Tables 3, 4, 6 and the flutter results are NOT used: they are what the
 model must predict.
 
-Run: ``python tools/calibrate_shampo.py`` (about a minute); it writes the
-candidate recalibration of issue 11, ``hale_sitl/data/shampo_balanced.toml``
-and ``docs/calibration_params_balanced.json``; then
+Run: ``python tools/calibrate_shampo.py --start docs/calibration_params_balanced.json``
+(a few minutes; the fit is local, so the start matters: the committed candidate
+came from the first candidate's parameters by the warm-started runs listed in
+docs/calibration_balanced.md); it writes the candidate recalibration of issue 11,
+``hale_sitl/data/shampo_balanced.toml`` and ``docs/calibration_params_balanced.json``
+(use --out and --params-out to write elsewhere); then
 ``python tools/calibration_report.py`` writes ``docs/calibration_balanced.md``.
 The default bundled aircraft, ``hale_sitl/data/shampo.toml``, was written by
 this tool as it was at commit 82386e0 (before the pod balancing and the
@@ -148,10 +157,11 @@ PARAMS = [
     Param("engine_z", 0.0, 0.8, 0.25, "m", "thrust line below the wing"),
     Param("pod1_y", 2.0, 20.0, 9.0, "m", "inboard wing pod (fuel cells, tanks) span station"),
     Param("pod1_dx", 0.0, 2.0, 0.8, "m", "inboard pod: half-separation of its fore/aft pair (balanced on the elastic axis)"),
-    Param("pod1_z", -1.5, 1.5, 0.0, "m", "inboard pod centre of mass below the wing"),
+    # pods hang below the wing or sit in a fairing on it: their centre of mass at most 0.3 m above the wing
+    Param("pod1_z", -0.3, 1.5, 0.0, "m", "inboard pod centre of mass below the wing"),
     Param("pod2_y", 10.0, 34.0, 20.0, "m", "outboard wing pod span station"),
     Param("pod2_dx", 0.0, 2.0, 0.8, "m", "outboard pod: half-separation of its fore/aft pair (balanced on the elastic axis)"),
-    Param("pod2_z", -1.5, 1.5, 0.0, "m", "outboard pod centre of mass below the wing"),
+    Param("pod2_z", -0.3, 1.5, 0.0, "m", "outboard pod centre of mass below the wing"),
     Param("fus_x", -3.0, 3.0, 0.5, "m", "fuselage pod (avionics, payload) centre of mass, body x"),
     Param("fus_z", -2.0, 1.5, -0.3, "m", "fuselage pod centre of mass, body z"),
     Param("tail_x", -20.0, -5.0, -11.0, "m", "tail arm: stabilisers' quarter chord, body x"),
@@ -159,13 +169,29 @@ PARAMS = [
     Param("htail_span", 3.0, 16.0, 8.0, "m", "horizontal stabiliser span"),
     Param("htail_chord", 0.5, 2.5, 1.2, "m", "horizontal stabiliser chord"),
 ]
+# optional design freedoms (--design-freedoms): a rigging incidence of the tailplane (every aircraft sets one) and
+# a linear geometric washout of the wing (most HALE wings have one).  Without them the tail carries no lift at zero
+# incidence and every wing section has the same CL0, which ties Table 1's elevator to the wing's own C_m and its
+# twist (docs/calibration_balanced.md, 'Tables 1 and 2 against the coupling')
+PARAMS_DESIGN = [
+    Param("htail_incidence", -0.12, 0.12, 0.0, "rad", "tailplane rigging incidence (nose-up positive)"),
+    Param("washout", -0.08, 0.02, 0.0, "rad", "wing geometric twist at the tip, linear from zero at the root (nose-up positive)"),
+]
+TAIL_CLALPHA = 4.5
+# weights of the Table 1 and 2 residuals and of the Table 5 residuals against the rest (the mass, static-margin,
+# stability and coupling terms and the priors).  1, 1 was the objective of the first candidate (commit 1b65c65),
+# which met the coupling and the envelope but lost Tables 1 and 2 against the default aircraft
+TRIM_WEIGHT = 3.0
+T5_WEIGHT = 3.0
 PRIOR_WEIGHT = 0.02
-MASS_GROUPS = ("wing", "engine", "pod1", "pod2", "fuselage", "tail", "fus_Ixx", "fus_Iyy", "fus_Izz")
-MASS_PRIORS = np.array([330.0, 15.0, 80.0, 40.0, 80.0, 45.0, 50.0, 50.0, 50.0])
+MASS_GROUPS = ("wing", "engine", "pod1", "pod2", "fuselage", "tail", "fus_x2", "fus_y2", "fus_z2")
+MASS_PRIORS = np.array([330.0, 15.0, 80.0, 40.0, 80.0, 45.0, 150.0, 50.0, 50.0])
 # physical bounds: the wing structure with its solar cells is at least ~0.7 kg/m^2 (Helios: ~0.6),
-# an engine with its propeller and nacelle at least 5 kg; a fuselage pod's own inertia at most that of 300 kg at 2.5 m
-MASS_LO = np.array([100.0, 5.0, 0.0, 0.0, 20.0, 20.0, 0.0, 0.0, 0.0])
-MASS_HI = np.array([700.0, 40.0, 300.0, 300.0, 500.0, 150.0, 2000.0, 2000.0, 2000.0])
+# an engine with its propeller and nacelle at least 5 kg; the fuselage pod's own second moments about its centre
+# (sum m x^2, m y^2, m z^2) those of a body longer than it is wide or tall: sum m x^2 at least 100 kg m^2 (500 kg
+# over a uniform 1.5 m, 300 kg over 2 m), sum m y^2 and m z^2 at most 150 kg m^2 (500 kg in a 1.9 m box)
+MASS_LO = np.array([100.0, 5.0, 0.0, 0.0, 20.0, 20.0, 100.0, 0.0, 0.0])
+MASS_HI = np.array([700.0, 40.0, 300.0, 300.0, 500.0, 150.0, 2000.0, 150.0, 150.0])
 
 
 def _chord(p):
@@ -214,9 +240,11 @@ def mass_columns(p):
         cols.append(_props(_to_body(r), 0.5 * np.ones(4)))
     cols.append(_props(np.array([[p["fus_x"], 0.0, p["fus_z"]]]), np.ones(1)))
     cols.append(_props(np.array([[p["tail_x"], 0.0, p["tail_z"] - 0.5]]), np.ones(1)))
-    for axis in (3, 4, 5):  # own inertia of the fuselage pod
+    # own inertia of the fuselage pod from its non-negative second moments about its centre, sum m x^2, m y^2,
+    # m z^2: Ixx = y2 + z2, Iyy = x2 + z2, Izz = x2 + y2, so every triangle inequality of a real body holds
+    for axes in ((4, 5), (3, 5), (3, 4)):
         c = np.zeros(7)
-        c[axis] = 1.0
+        c[list(axes)] = 1.0
         cols.append(c)
     return np.array(cols).T
 
@@ -250,7 +278,9 @@ def aircraft_dict(p, mu, EI, GJ, Cm_tail=0.0):
         "EI_Nm2": EI.tolist(), "GJ_Nm2": GJ.tolist(),
         "chord_m": _chord(p).tolist(),
         "ac_offset_m": [p["ac_offset"]] * N_STATIONS,
-        "CL0": [p["CL0"]] * N_STATIONS, "CLalpha": [p["CLalpha"]] * N_STATIONS,
+        # geometric washout: the section's zero-incidence lift falls linearly by CLalpha * washout to the tip
+        "CL0": (p["CL0"] + p.get("washout", 0.0) * p["CLalpha"] * Y_ST / HALF).tolist(),
+        "CLalpha": [p["CLalpha"]] * N_STATIONS,
         "CD0": [p["CD0"]] * N_STATIONS, "CDalpha": [p["CDalpha"]] * N_STATIONS,
         "Cm_ac": [p["Cm_ac"]] * N_STATIONS,
     }
@@ -277,13 +307,14 @@ def aircraft_dict(p, mu, EI, GJ, Cm_tail=0.0):
         ] + [
             {"name": "fuselage pod (avionics, payload)", "mass_kg": float(mu[4]),
              "position_m": [p["fus_x"], 0.0, p["fus_z"]], "on": "body",
-             "inertia_kg_m2": [float(mu[6]), float(mu[7]), float(mu[8])]},
+             "inertia_kg_m2": [float(mu[7] + mu[8]), float(mu[6] + mu[8]), float(mu[6] + mu[7])]},
             {"name": "tail group (stabilisers, boom share)", "mass_kg": float(mu[5]),
              "position_m": [p["tail_x"], 0.0, p["tail_z"] - 0.5], "on": "body"},
         ],
         "horizontal_tail": {
             "position_m": [p["tail_x"], 0.0, p["tail_z"]], "span_m": p["htail_span"], "chord_m": p["htail_chord"],
-            "CL0": 0.0, "CLalpha": 4.5, "CD0": 0.01, "CDalpha": 0.0, "Cm_ac": Cm_tail, "elevator_max": 0.6,
+            "CL0": TAIL_CLALPHA * p.get("htail_incidence", 0.0), "CLalpha": TAIL_CLALPHA, "CD0": 0.01,
+            "CDalpha": 0.0, "Cm_ac": Cm_tail, "elevator_max": 0.6,
             "n_strips": 8,
         },
         "vertical_tail": {
@@ -382,14 +413,14 @@ def evaluate(p, EI, GJ, detail=False):
             return np.full(_n_res(), 1e3)
         L = fa.layout
         qr, xr = tc.x0[L.q_r], tc.x0[L.xi_r]
-        res.append([(tq.pitch_rad - t2["pitch_rad"][i]) / 0.002,
+        res.append(TRIM_WEIGHT * np.array([(tq.pitch_rad - t2["pitch_rad"][i]) / 0.002,
                     (tq.thrust_per_engine_N / t2["thrust_per_engine_N"][i] - 1) / 0.05,
                     (tq.elevator_hat / t2["elevator_hat"][i] - 1) / 0.05,
                     (tc.pitch_rad - t1["pitch_rad"][i]) / 0.002,
                     (tc.thrust_per_engine_N / t1["thrust_per_engine_N"][i] - 1) / 0.05,
                     (tc.elevator_hat / t1["elevator_hat"][i] - 1) / 0.05,
                     (qr[0] - t1["q_r_m"][i][0]) / 0.1, (qr[1] - t1["q_r_m"][i][1]) / 0.02,
-                    (xr[0] - t1["xi_r_rad"][i][0]) / 0.001, (xr[1] - t1["xi_r_rad"][i][1]) / 0.0005])
+                    (xr[0] - t1["xi_r_rad"][i][0]) / 0.001, (xr[1] - t1["xi_r_rad"][i][1]) / 0.0005]))
         lam = eig_restrained(fa, tq)
         lam = np.unique(np.round(lam[lam.imag >= 0], 5))  # r and l halves repeat each root
         lam_sorted = lam[np.argsort(np.abs(lam))]
@@ -416,9 +447,10 @@ def evaluate(p, EI, GJ, detail=False):
             if detail:
                 raise RuntimeError(f"fewer than 3 oscillatory restrained pairs at {V} m/s: {lam_sorted}")
             return np.full(_n_res(), 1e3)
-        res.append([(ours_slow_sum / paper_slow_sum - 1) / 0.5, (ours_prod / paper_prod - 1) / 0.5])
+        res.append(T5_WEIGHT * np.array([(ours_slow_sum / paper_slow_sum - 1) / 0.5, (ours_prod / paper_prod - 1) / 0.5]))
         for zo, zp in zip(rest, paper_rest):
-            res.append([(abs(zo) / abs(zp) - 1) / 0.02, (zo.real - zp.real) / (0.1 * abs(zp.real) + 0.05)])
+            res.append(T5_WEIGHT * np.array([(abs(zo) / abs(zp) - 1) / 0.02,
+                                             (zo.real - zp.real) / (0.1 * abs(zp.real) + 0.05)]))
         # design requirement (not a fit to Table 4): the aircraft is statically stable in pitch,
         # static margin >= 0.10 mean aerodynamic chords
         sm = static_margin(fa, tq, env)
@@ -532,7 +564,7 @@ def write_toml(d, path, header):
 
 
 def main(argv=None):
-    global AERO_MODEL
+    global AERO_MODEL, TRIM_WEIGHT, T5_WEIGHT
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--max-nfev", type=int, default=60)
     ap.add_argument("--out", type=Path, default=ROOT / "hale_sitl" / "data" / "shampo_balanced.toml")
@@ -540,8 +572,18 @@ def main(argv=None):
     ap.add_argument("--aero-model", choices=("paper", "present"), default=AERO_MODEL,
                     help="strip force axes of the calibrated aircraft (default: %(default)s)")
     ap.add_argument("--params-out", type=Path, default=ROOT / "docs" / "calibration_params_balanced.json")
+    ap.add_argument("--trim-weight", type=float, default=TRIM_WEIGHT,
+                    help="weight of the Table 1 and 2 residuals (default: %(default)s)")
+    ap.add_argument("--t5-weight", type=float, default=T5_WEIGHT,
+                    help="weight of the Table 5 residuals (default: %(default)s)")
+    ap.add_argument("--design-freedoms", action=argparse.BooleanOptionalAction, default=True,
+                    help="also fit the tailplane incidence and the wing washout (PARAMS_DESIGN; default: yes)")
     args = ap.parse_args(argv)
     AERO_MODEL = args.aero_model
+    TRIM_WEIGHT = args.trim_weight
+    T5_WEIGHT = args.t5_weight
+    if args.design_freedoms:
+        PARAMS.extend(q for q in PARAMS_DESIGN if q not in PARAMS)
     K_b = np.array(PAPER["structure"]["K_bending_N_per_m"])
     K_t = np.array(PAPER["structure"]["K_torsion_Nm_per_rad"])
     EI, _ = solve_stiffness(K_b, "bending")
@@ -565,10 +607,11 @@ def main(argv=None):
         "The paper (Tuzcu et al. 2007) publishes no distributions: these are invented, physically plausible",
         "values calibrated to Eqs. (42), (46), (47) and Tables 1, 2, 5, with the design requirements of issue 11",
         "(torsion roots of the complete model near the restrained ones, elastic roots stable to 66 m/s at 18 km).",
-        "Assumptions and residuals: docs/calibration.md. Units SI; frames in docs/aircraft_format.md.",
+        "Assumptions and residuals: docs/calibration_balanced.md. Units SI; frames in docs/aircraft_format.md.",
     ]
     write_toml(out["dict"], args.out, header)
-    json.dump({"params": p, "masses": dict(zip(MASS_GROUPS, out["mass"][0].tolist()))},
+    json.dump({"params": p, "masses": dict(zip(MASS_GROUPS, out["mass"][0].tolist())),
+               "trim_weight": TRIM_WEIGHT, "t5_weight": T5_WEIGHT, "design_freedoms": bool(args.design_freedoms)},
               open(args.params_out, "w"), indent=1)
     for q in PARAMS:
         flag = " (at bound)" if np.isclose(p[q.name], q.lo) or np.isclose(p[q.name], q.hi) else ""

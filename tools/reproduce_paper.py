@@ -141,8 +141,10 @@ def main(argv=None) -> int:
     ap.add_argument("--altitudes", default="0:28000:1000")
     ap.add_argument("--no-response", action="store_true", help="skip the nonlinear response run")
     ap.add_argument("--aircraft", default=None, help="aircraft file (default: the bundled one)")
-    ap.add_argument("--before", default=None,
-                    help="an earlier validation.md: its summary is shown beside this one (the score before/after)")
+    ap.add_argument("--before", action="append", default=[],
+                    help="an earlier validation.md, a file or REV:path (git): its summary is shown beside this one "
+                         "(the score before/after); repeat it for several (e.g. the default aircraft's and an earlier "
+                         "candidate's)")
     a = ap.parse_args(argv)
 
     from hale_sitl.analysis import eigen, flutter, linear, lqr, response, trim
@@ -437,18 +439,26 @@ def main(argv=None) -> int:
             n, c = led.summary([x for x in groups if "real part" not in x])
         md.append(f"| {'all (moduli)' if g is None else g} | {n} | " + " | ".join(str(v) for _, v in c) + " |")
     if a.before:
-        before_text = Path(a.before).read_text()
-        before = _summary_rows(before_text)
         import re
 
-        m = re.search(r"\(commit (\w+), ([\d-]+)\), aircraft \"([^\"]*)\"", before_text)
-        label = f"commit {m.group(1)} of {m.group(2)}, aircraft {m.group(3)}" if m else Path(a.before).name
-        md.append(f"\nBefore and after (before: the document generated at {label}; within 5 / 10 / 25 %):\n")
-        md.append("| group | numbers | before | after |\n|---|---:|---|---|")
+        befores, labels = [], []
+        for k, path in enumerate(a.before):
+            if not Path(path).exists() and ":" in path:  # REV:path, an earlier committed version
+                before_text = subprocess.run(["git", "-C", str(ROOT), "show", path], capture_output=True, text=True,
+                                             check=True).stdout
+            else:
+                before_text = Path(path).read_text()
+            befores.append(_summary_rows(before_text))
+            m = re.search(r"\(commit (\w+), ([\d-]+)\), aircraft \"([^\"]*)\" \(([^)]*)\)", before_text)
+            labels.append(f"({chr(97 + k)}) `{path}` as generated at commit {m.group(1)} of {m.group(2)}, "
+                          f"aircraft {m.group(4)}" if m else f"({chr(97 + k)}) `{path}`")
+        md.append(f"\nBefore and after (before: {'; '.join(labels)}; within 5 / 10 / 25 %):\n")
+        md.append("| group | numbers | " + " | ".join(f"before ({chr(97 + k)})" for k in range(len(befores)))
+                  + " | after |\n|---|---:|" + "---|" * (len(befores) + 1))
         for g in groups + ["all (moduli)"]:
             n, c = led.summary([x for x in groups if "real part" not in x] if g == "all (moduli)" else [g])
-            b = before.get(g)
-            md.append(f"| {g} | {n} | {' / '.join(b[1:]) if b else '-'} | " + " / ".join(str(v) for _, v in c) + " |")
+            cells = [" / ".join(b[g][1:]) if g in b else "-" for b in befores]
+            md.append(f"| {g} | {n} | " + " | ".join(cells) + " | " + " / ".join(str(v) for _, v in c) + " |")
     md.append("\nWhere we disagree, the model engineer's calibration of the bundled aircraft data "
               "(`tools/calibrate_shampo.py`) is the first suspect for Eqs. (42)-(47) and Tables 1-2; Tables 3-6 "
               "and Fig. 7 follow from those inputs and are not tuned.")
