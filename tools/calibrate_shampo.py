@@ -182,6 +182,7 @@ TAIL_CLALPHA = 4.5
 # stability and coupling terms and the priors).  1, 1 was the objective of the first candidate (commit 1b65c65),
 # which met the coupling and the envelope but lost Tables 1 and 2 against the default aircraft
 TRIM_WEIGHT = 3.0
+MASS_WEIGHT = 1.0e5
 T5_WEIGHT = 3.0
 PRIOR_WEIGHT = 0.02
 MASS_GROUPS = ("wing", "engine", "pod1", "pod2", "fuselage", "tail", "fus_x2", "fus_y2", "fus_z2")
@@ -399,7 +400,9 @@ def evaluate(p, EI, GJ, detail=False):
     d = aircraft_dict(p, mu, EI, GJ)
     fa = FlexibleAircraft.build(parse_aircraft(d, "calibration"))
     env = environment_vector(PAPER["flight_condition"]["altitude_m"])
-    res = [1000.0 * mass_res]
+    # Eq. (47) exact: 1 per 1e-5 relative (1.2 kg m^2 of J_xx); the mass solve meets it whenever its bounds allow,
+    # and this term makes the geometry move where they bind
+    res = [MASS_WEIGHT * mass_res]
     out = {"mass": (mu, achieved), "trim": {}, "restrained": {}}
     t1, t2 = PAPER["trim_complete"], PAPER["trim_quasi_rigid"]
     for i, V in enumerate(SPEEDS):
@@ -469,7 +472,7 @@ def evaluate(p, EI, GJ, detail=False):
             for zr in rest[1:3]:  # first and second torsion
                 near = sorted(lc, key=lambda c: abs(abs(c) - abs(zr)))[:2]
                 errs.append(max(abs(abs(c) / abs(zr) - 1.0) for c in near))
-            res.append([max(0.0, e - PAIR_TOL) / 0.002 for e in errs])
+            res.append([max(0.0, e - PAIR_TOL) / 0.0002 for e in errs])  # 1 per 0.02 % beyond: a constraint
             out["pair_errors_50"] = errs
     try:
         tqm = trim_quasi_rigid(fa, V_MARGIN, env, kernel=_kernel())
