@@ -57,6 +57,7 @@ COMPONENTS = {
     "  schedule lookup (GainSchedule.at)": ("autopilot/schedule.py", "at"),
     "encode + send (HilClient.send_controls)": ("autopilot/hil_client.py", "send_controls"),
     "log (AutopilotLog.append)": ("autopilot/log.py", "append"),
+    "log (AutopilotLog.slot + commit)": ("autopilot/log.py", "slot|commit"),
     "step total (Autopilot.step)": ("autopilot/main.py", "step"),
     "GCS services (VehicleServices.update)": ("hale_sitl/mavlink/vehicle.py", "update"),
 }
@@ -74,15 +75,19 @@ def gains_path() -> Path:
     return cached_schedule(FlexibleAircraft.from_file(), DEFAULT_SPEEDS, 18000.0)
 
 
-def breakdown(prof: cProfile.Profile, periods: int) -> dict:
+def breakdown(prof: cProfile.Profile, periods: int, package: str = "autopilot") -> dict:
     """Cumulative time [us per period] of each component (cProfile's own overhead included: read
-    the shares, the absolute CPU is the un-profiled run's)."""
+    the shares, the absolute CPU is the un-profiled run's).  ``package``: which copy of the
+    autopilot the files ``autopilot/...`` of :data:`COMPONENTS` are (e.g. the frozen reference)."""
     st = pstats.Stats(prof)
+    pkg_dir = package.replace(".", "/")
     out = {}
-    for label, (suffix, name) in COMPONENTS.items():
+    for label, (suffix, names) in COMPONENTS.items():
+        if suffix.startswith("autopilot/"):
+            suffix = pkg_dir + suffix[len("autopilot"):]
         total = 0.0
         for (fname, _line, func), (_cc, _nc, _tt, ct, _callers) in st.stats.items():
-            if func == name and fname.replace(os.sep, "/").endswith(suffix):
+            if func in names.split("|") and fname.replace(os.sep, "/").endswith(suffix):
                 total += ct
         out[label] = round(total / max(periods, 1) * 1e6, 1)
     return out
@@ -305,7 +310,7 @@ def replay(args) -> dict:
             prof = cProfile.Profile(_time.process_time)
             marks = run(package, prof)
             n = len(marks) - warm - 1
-            raw = breakdown(prof, n)
+            raw = breakdown(prof, n, package)
             total = raw["receive + decode (transport.recv, HilClient.poll)"] + raw["step total (Autopilot.step)"]
             res["profile_us_per_period (cProfile, inflated)"] = raw
             res["profile_scaled_to_median_us_per_period"] = {
