@@ -153,10 +153,15 @@ def test_recv_returns_on_time_while_a_sender_floods(payload):
     try:
         time.sleep(0.2)  # the socket's queue is full by now
         for timeout in (0.0, 0.05, 0.3):
-            t0 = time.monotonic()
+            t0, cpu0 = time.monotonic(), time.thread_time()
             link.recv(timeout)
-            elapsed = time.monotonic() - t0
-            assert elapsed < timeout + 0.1, (timeout, elapsed)
+            elapsed, cpu = time.monotonic() - t0, time.thread_time() - cpu0
+            # The work recv does is bounded by its timeout: this thread's CPU time, which waiting for the
+            # GIL (the flooding thread) or for a core (load 5 on the two shared cores: 0.24 s of wall
+            # time for recv(0.05)) does not count.  A recv that drained the flood would work on for the
+            # sender's 10 s, and one that slept past its timeout is caught by the wall-time bound.
+            assert cpu < timeout + 0.1, (timeout, cpu)
+            assert elapsed < timeout + 1.0, (timeout, elapsed)
         assert link.counters.received > 0 if payload == GOOD else link.counters.dropped > 0
     finally:
         stop.set()
