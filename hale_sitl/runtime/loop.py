@@ -70,6 +70,11 @@ FLOOD_MESSAGES_PER_S = 2000.0
 the link is checked for a new peer [s of wall time]."""
 
 
+BATCH_CHUNK = 250
+"""Batch with nothing in the loop: sensor periods per :meth:`Plant.run` call (1 s at 250 Hz);
+a stop request or a status line waits at most that long."""
+
+
 def stderr_notice(line: str) -> None:
     """Default ``notice``: the line on stderr."""
     sys.stderr.write(line + "\n")
@@ -329,6 +334,8 @@ class RunLoop:
         anchor_wall, anchor_k = wall0, 0
         next_status = wall0
         k0 = plant.step_index
+        if self.mode == "batch" and self.controller is None and self.hil is None and self.gcs is None and n:
+            return self._run_plant_alone(n, wall0, k0)
         try:
             for i in itertools.count():
                 if n is not None and i >= n:
@@ -368,6 +375,36 @@ class RunLoop:
         finally:
             st.wall_time_s = time.monotonic() - wall0
             st.sim_time_s = (plant.step_index - k0) * dt
+        return st
+
+    def _run_plant_alone(self, n: int, wall0: float, k0: int) -> LoopStats:
+        """Batch with nothing in the loop (no link, controller or ground station): the plant's
+        compiled periods (:meth:`Plant.run`, the same truth log and outputs as one step a period),
+        in chunks of :data:`BATCH_CHUNK` periods between which a stop request and the status
+        callback are served."""
+        plant, st = self.plant, self.stats
+        done = 0
+        try:
+            if not self._stop:
+                plant.step(self.command)  # the loop's command, held from then on
+                done += 1
+            while done < n and not self._stop:
+                m = min(BATCH_CHUNK, n - done)
+                plant.run(m * plant.dt)
+                done += m
+                if self.status is not None:
+                    st.wall_time_s = time.monotonic() - wall0
+                    st.sim_time_s = (plant.step_index - k0) * plant.dt
+                    self.status(self, plant.output)
+            if done >= n:
+                st.stopped_by = st.stopped_by or "duration reached"
+        except KeyboardInterrupt:
+            st.stopped_by = "interrupted"
+            raise
+        finally:
+            st.steps += plant.step_index - k0
+            st.wall_time_s = time.monotonic() - wall0
+            st.sim_time_s = (plant.step_index - k0) * plant.dt
         return st
 
     def _command(self, out: PlantOutput):
