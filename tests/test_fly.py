@@ -93,7 +93,9 @@ def test_a_plant_that_sends_periods_again_does_not_change_the_flight(gains, tmp_
         runs.append((json.loads((tmp_path / f"run{k}" / "plant-summary.json").read_text()),
                      read_truth(tmp_path / f"run{k}")))
     (_, a), (plant_b, b) = runs
-    assert plant_b["lockstep_resends"] > 100, plant_b  # the periods really were sent again, many times
+    # the periods really were sent again, many times (84 of 1,000 at load 5 once the autopilot's step got
+    # faster: how many depends on the machine, that there are some does not)
+    assert plant_b["lockstep_resends"] > 10, plant_b
     assert a["x"].shape == b["x"].shape and np.array_equal(a["x"], b["x"])
     assert np.array_equal(a["command"], b["command"])
 
