@@ -18,7 +18,8 @@ import pytest  # noqa: E402
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from hale_sitl.mavlink import HilLink  # noqa: E402
-from hale_sitl.mavlink.transport import LANES, MAX_UDP_PEERS, open_link  # noqa: E402
+from hale_sitl.mavlink import transport  # noqa: E402
+from hale_sitl.mavlink.transport import LANES_AVAILABLE, MAX_UDP_PEERS, open_link  # noqa: E402
 from hale_sitl.runtime.loop import RunLoop  # noqa: E402
 from hale_sitl.runtime.plant import PlantConfig, make_plant  # noqa: E402
 from hale_sitl.sensors.models import SensorConfig  # noqa: E402
@@ -225,8 +226,14 @@ def _reads_during_a_wait(link, wait_s=0.4, n_garbage=1500):
     return len(calls), link.counters.dropped - dropped_before
 
 
-@pytest.mark.skipif(not LANES, reason="lanes need Linux's SO_REUSEPORT")
-def test_garbage_from_others_does_not_wake_a_wait_for_the_pinned_peer():
+@pytest.fixture
+def lanes(monkeypatch):
+    """Lanes on (they are off unless HALE_SITL_LANES=1), for the link opened in the test."""
+    monkeypatch.setattr(transport, "LANES", True)
+
+
+@pytest.mark.skipif(not LANES_AVAILABLE, reason="lanes need Linux's SO_REUSEPORT")
+def test_garbage_from_others_does_not_wake_a_wait_for_the_pinned_peer(lanes):
     """The autopilot's lane: a flood on the port is read in batches, not one
     wake-up per datagram (the per-datagram wake-up was the plant's cost of a
     5,000 datagrams/s flood, issue 12); without a pin, every datagram wakes
@@ -251,8 +258,8 @@ def test_garbage_from_others_does_not_wake_a_wait_for_the_pinned_peer():
     assert [(m.get_type(), peer) for m, peer in got] == [("HEARTBEAT", address)]
 
 
-@pytest.mark.skipif(not LANES, reason="lanes need Linux's SO_REUSEPORT")
-def test_the_port_stays_exclusive_and_others_are_still_heard_beside_a_lane():
+@pytest.mark.skipif(not LANES_AVAILABLE, reason="lanes need Linux's SO_REUSEPORT")
+def test_the_port_stays_exclusive_and_others_are_still_heard_beside_a_lane(lanes):
     link = open_link("udpin:127.0.0.1:0")
     autopilot, station = senders(link, 2)
     try:
@@ -285,11 +292,14 @@ def test_the_port_stays_exclusive_and_others_are_still_heard_beside_a_lane():
         link.close()
 
 
-def test_a_flood_that_never_lets_the_queue_empty_does_not_hold_back_the_autopilot():
+@pytest.mark.skipif(not LANES_AVAILABLE, reason="lanes need Linux's SO_REUSEPORT")
+def test_a_flood_that_never_lets_the_queue_empty_does_not_hold_back_the_autopilot(lanes):
     """A flat-out flood keeps the socket's queue full; the receive used to read
     on until its deadline once it had the answer (the lockstep period then
     took the whole wait: 0 simulated s in a 10 s flat-out phase of the soak).
-    Now it returns once the answer is in hand and a bounded drain is done."""
+    Now it returns once the answer is in hand and a bounded drain is done.
+    (With a lane: without one the kernel drops the autopilot's datagrams with
+    the flood's once the shared queue is full.)"""
     link = open_link("udpin:127.0.0.1:0")
     autopilot = senders(link, 1)[0]
     address = autopilot.getsockname()

@@ -37,7 +37,7 @@ from hale_sitl.mavlink import transport  # noqa: E402
 from hale_sitl.mavlink.framing import FrameParser, LinkCounters  # noqa: E402
 
 HOST = "127.0.0.1"
-LANES_AVAILABLE = transport.LANES
+LANES_AVAILABLE = transport.LANES_AVAILABLE
 
 
 def _heartbeat(sysid: int) -> bytes:
@@ -138,7 +138,7 @@ def main(argv=None) -> int:
     for rate in (0.0, args.rate):
         for lanes in (False, True):
             res["cases"].append(round_trips(lanes and LANES_AVAILABLE, rate, args.trips))
-    transport.LANES = LANES_AVAILABLE
+    transport.LANES = False
     res["load"] = (load0, os.getloadavg()[0])
     clean = {c["lanes"]: c for c in res["cases"] if c["rate"] == 0}
     for c in res["cases"]:

@@ -134,6 +134,7 @@ class FaultyTransport:
         self._src = (1, 1)
         self._header = None
         self._outage_anchor = None  # (wall, sim_s) of the outage being played
+        self._outage_counted_s = 0.0  # of the outage being played, already in counters_faults.outage_wall_s
 
     # -------------------------------------------------------- delegation
     def __getattr__(self, name):
@@ -246,12 +247,16 @@ class FaultyTransport:
             return
         if self._outage_anchor is None or self._outage_anchor[2] != outage:
             self._outage_anchor = (time.monotonic(), t, outage)
+            self._outage_counted_s = 0.0
             return
         wall0, t0, _ = self._outage_anchor
         wait = wall0 + (t - t0) - time.monotonic()
         if wait > 0:
             time.sleep(wait)
-            self.counters_faults.outage_wall_s += wait
+        # the wall time the outage has lasted so far (its sleeps and the work between them alike)
+        elapsed = time.monotonic() - wall0
+        self.counters_faults.outage_wall_s += elapsed - self._outage_counted_s
+        self._outage_counted_s = elapsed
 
     def recv_from(self, timeout_s: float = 0.0, time_s: float | None = None, max_messages: int = 4096):
         out: list = []

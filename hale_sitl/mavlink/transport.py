@@ -33,6 +33,7 @@ sent to one ground station never shows up as a gap (packet loss) at another.
 from __future__ import annotations
 
 import contextlib
+import os
 import select
 import socket
 import sys
@@ -57,10 +58,16 @@ MIN_DRAIN = 64
 """Datagrams / chunks a receive call reads at least when data is queued,
 even with ``timeout_s = 0``."""
 MAX_READ_CALLS = 10**7
-LANES = hasattr(socket, "SO_REUSEPORT") and sys.platform.startswith("linux")
-"""``udpin``: a pinned peer gets its own connected socket on the same port
-(see :class:`UdpServerTransport`); Linux only, where the kernel's choice
-between such sockets is documented (the most specific match wins)."""
+LANES_AVAILABLE = hasattr(socket, "SO_REUSEPORT") and sys.platform.startswith("linux")
+"""Lanes need Linux, where the kernel's choice between ``SO_REUSEPORT`` sockets
+is documented (the most specific match wins)."""
+LANES = LANES_AVAILABLE and os.environ.get("HALE_SITL_LANES", "") == "1"
+"""``udpin``: a pinned peer gets its own connected socket on the same port (see
+:class:`UdpServerTransport`).  Off unless ``HALE_SITL_LANES=1``: they halve the
+plant's wake-ups under a garbage flood on the HIL port, but cost ~10 % of the
+lockstep rate of a clean link (two sockets to poll a read), and with them a
+replay under packet loss once stalled 0.9 s and lost its bit-for-bit truth
+(not understood yet; docs/mavlink.md)."""
 RCVBUF_BYTES = 4 << 20
 """Socket receive buffer asked for (best effort; Linux caps it at
 ``net.core.rmem_max``)."""
@@ -428,7 +435,7 @@ class UdpServerTransport(_UdpTransport):
     pinned peer (:meth:`pin_peer`, e.g. the HIL link's autopilot) is never
     forgotten, so a flood of other senders cannot push it out.
 
-    Lanes (Linux).  A pinned peer also gets a *lane*: a second socket bound
+    Lanes (Linux, ``HALE_SITL_LANES=1``; :data:`LANES`).  A pinned peer also gets a *lane*: a second socket bound
     to the same port (``SO_REUSEPORT``) and connected to the peer, so the
     kernel hands the peer's datagrams to the lane and everybody else's to
     the main socket.  A receive waits on the lanes only: what other senders
@@ -502,13 +509,16 @@ class UdpServerTransport(_UdpTransport):
     def _read(self, wait_s):
         chunks, self._backlog = self._backlog, []
         if self._lanes:
-            # only the pinned peers wake a wait; the others are read as they come
+            # only the pinned peers wake a wait; the others are read as they come.  The main
+            # socket's datagrams go first: a pinned peer's datagrams queued there before its lane
+            # opened are older than any on the lane, and its order is the lockstep's
             ready, _, _ = select.select(list(self._lanes.values()), [], [], 0.0 if chunks else wait_s)
+            chunks += [(self._parser, data, False, addr) for data, addr in _datagrams(self._sock, 0.0)]
             for peer, lane in self._lanes.items():
                 if lane in ready:
                     chunks += [(self._parser, data, False, peer) for data, _ in _datagrams(lane, 0.0)]
-            wait_s = 0.0
-        chunks += [(self._parser, data, False, addr) for data, addr in _datagrams(self._sock, wait_s)]
+        else:
+            chunks += [(self._parser, data, False, addr) for data, addr in _datagrams(self._sock, wait_s)]
         self._trim(time.monotonic())
         return chunks
 
