@@ -451,7 +451,7 @@ def euler_rates(phi, theta, omega):
 
 def _xdot(x, V, u, env, mt):
     """dx/dt of Eq. (2) for the state of Eq. (29) given its velocities V = M(q)^-1 p."""
-    nb2, nt2, nV = mt.nb2, mt.nt2, mt.nV
+    nb2, nt2 = mt.nb2, mt.nt2
     it, iq, ixi, ip = mt.i_theta, mt.i_q, mt.i_xi, mt.i_p
     vv, vw, vs, ve = mt.V_v, mt.V_w, mt.V_s, mt.V_eta
     qb, xi = x[iq:iq + nb2], x[ixi:ixi + nt2]
@@ -729,18 +729,24 @@ def compiled():
     """
     global _COMPILED
     if _COMPILED is None:
-        import types
-
-        import numba
-
-        ns = dict(globals())
-        out = types.SimpleNamespace()
-        for name in _KERNEL_FUNCTIONS:
-            f = globals()[name]
-            clone = types.FunctionType(f.__code__, ns, name, f.__defaults__, f.__closure__)
-            clone.__module__ = __name__
-            clone.__qualname__ = name
-            ns[name] = numba.njit(cache=True)(clone)
-            setattr(out, name, ns[name])
-        _COMPILED = out
+        _COMPILED = njit_functions(_KERNEL_FUNCTIONS, dict(globals()), __name__)
     return _COMPILED
+
+
+def njit_functions(names, ns: dict, module: str):
+    """numba-compile the functions ``names`` of namespace ``ns`` (a copy of their module's
+    globals, with any compiled callees put in by the caller) so that they call each other
+    compiled; the pure-Python originals stay as they are.  Returns them as attributes."""
+    import types
+
+    import numba
+
+    out = types.SimpleNamespace()
+    for name in names:
+        f = ns[name]
+        clone = types.FunctionType(f.__code__, ns, name, f.__defaults__, f.__closure__)
+        clone.__module__ = module
+        clone.__qualname__ = name
+        ns[name] = numba.njit(cache=True)(clone)
+        setattr(out, name, ns[name])
+    return out

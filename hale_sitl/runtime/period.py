@@ -40,7 +40,6 @@ per-period path, so what an autopilot or a test sees is unchanged.
 from __future__ import annotations
 
 import math
-import types
 from typing import NamedTuple
 
 import numpy as np
@@ -376,22 +375,13 @@ def compiled():
     functions are the plain-numpy form of the same code."""
     global _COMPILED
     if _COMPILED is None:
-        import numba
-
         from hale_sitl.sensors import wing
 
         k = dynamics.compiled()
         ns = dict(globals())
         ns.update(rk4_steps=k.rk4_steps, velocities=k.velocities, auxiliary=k.auxiliary,
                   _readings_kernel=wing._compiled_kernel())
-        out = types.SimpleNamespace()
-        for name in _FUNCTIONS:
-            f = globals()[name]
-            clone = types.FunctionType(f.__code__, ns, name, f.__defaults__, f.__closure__)
-            clone.__module__ = __name__
-            clone.__qualname__ = name
-            ns[name] = numba.njit(cache=True)(clone)
-            setattr(out, name, ns[name])
+        out = dynamics.njit_functions(_FUNCTIONS, ns, __name__)
         _drop_stale_cache([ns[name] for name in _FUNCTIONS], wing)
         _COMPILED = out
     return _COMPILED

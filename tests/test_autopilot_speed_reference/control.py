@@ -44,8 +44,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geo import STANDARD_GRAVITY_M_S2, wrap_pi
-from .guidance import Lateral, WINGS_LEVEL
+from autopilot.geo import STANDARD_GRAVITY_M_S2, wrap_pi
+from autopilot.guidance import Lateral, WINGS_LEVEL
 
 G0_M_S2 = STANDARD_GRAVITY_M_S2
 N_ENGINES = 8  # four pairs; thrust inputs of Eq. (43) are per engine

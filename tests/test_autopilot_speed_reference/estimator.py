@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .control import Measurement
-from .geo import LocalFrame
+from autopilot.geo import LocalFrame
 from .modal_kf import ModalFilter
 from .nav_ekf import NavEKF, NavNoise
 

@@ -32,13 +32,13 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
-from . import modes
+from autopilot import modes
 from .control import Controller, Limits
-from .flight import Events, FlightManager, FlightSettings
+from autopilot.flight import Events, FlightManager, FlightSettings
 from .hil_client import ELASTIC_MSG_ID, HilClient
 from .log import AutopilotLog
 from .measure import MeasurementBuilder
-from .schedule import GainSchedule, ScheduleError
+from autopilot.schedule import GainSchedule, ScheduleError
 
 SENSOR_TIMEOUT_S = 0.5
 FROZEN_GAP_US = 10_000

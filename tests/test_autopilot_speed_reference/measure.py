@@ -14,7 +14,7 @@ import re
 import numpy as np
 
 from .control import Measurement
-from .geo import LocalFrame
+from autopilot.geo import LocalFrame
 
 _ELASTIC = re.compile(r"^(q_r|q_l|xi_r|xi_l|s_r|s_l|eta_r|eta_l)(\d+)$")
 

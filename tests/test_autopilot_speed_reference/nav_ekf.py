@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geo import STANDARD_GRAVITY_M_S2
+from autopilot.geo import STANDARD_GRAVITY_M_S2
 
 G_M_S2 = STANDARD_GRAVITY_M_S2
 G_NED = np.array([0.0, 0.0, G_M_S2])
