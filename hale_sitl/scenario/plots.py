@@ -45,6 +45,8 @@ def plot_replay(sc, fa, truth: dict, wind: dict, metrics: dict, out_dir) -> list
         for i in range(sl.start, sl.stop):
             ax[1, 1].plot(t, x[:, i], label=names[i])
     ax[1, 1].set_ylabel("bending q [m]")
+    if L.q_r.stop == L.q_r.start:  # an aircraft with torsion modes only: say so, not an empty panel
+        ax[1, 1].text(0.5, 0.5, "no bending modes", ha="center", va="center", transform=ax[1, 1].transAxes)
     for sl in (L.xi_r, L.xi_l):
         for i in range(sl.start, sl.stop):
             ax[2, 0].plot(t, np.degrees(x[:, i]), label=names[i])
@@ -55,7 +57,8 @@ def plot_replay(sc, fa, truth: dict, wind: dict, metrics: dict, out_dir) -> list
     ax[2, 1].set_ylabel("command (normalised)")
     for a in ax.flat:
         a.grid(True, alpha=0.3)
-        a.legend(fontsize=7, loc="best")
+        if a.get_legend_handles_labels()[0]:  # matplotlib warns on a legend with nothing in it
+            a.legend(fontsize=7, loc="best")
     for a in ax[-1]:
         a.set_xlabel("t [s]")
     fig.suptitle(f"{sc.name}: response")
