@@ -239,6 +239,39 @@ def test_packet_loss_fraction_and_hold_last():
     np.testing.assert_array_equal(got, again)  # seeded: the same losses
 
 
+class RepeatingAutopilot(LoopbackAutopilot):
+    """Answers some periods twice, as an autopilot does when the plant sends a period again after a
+    lockstep timeout (which periods depends on the machine's load, not on the simulation)."""
+
+    def __init__(self, repeat_every):
+        super().__init__()
+        self.repeat_every = repeat_every
+
+    def send(self, msg, time_s=None, peer=None):
+        super().send(msg, time_s, peer)
+        if msg.get_type() == "HIL_SENSOR" and len(self.sensors_seen) % self.repeat_every == 0:
+            self.answers.append(self.answers[-1])
+
+
+def test_an_answer_received_twice_does_not_change_the_losses_that_follow():
+    """Losses are drawn per packet and period, not per message received: a duplicate answer (after a
+    re-send under load) must not shift the draws of later periods, or a replay stops being
+    deterministic (seen: packet_loss_20's truth digest differed between --jobs 1 and --jobs 2)."""
+    faults = LinkFaults(loss_fraction=0.2, latency_s=0.004, jitter_s=0.008, seed=5)
+    _, _, reference = _run_link(faults, n=1500)
+    for every in (3, 7):
+        dt = 0.004
+        inner = RepeatingAutopilot(every)
+        ft = FaultyTransport(inner, faults, dt, np.full(7, -1.0))
+        got = []
+        for k in range(1500):
+            t_us = int(round(k * dt * 1e6))
+            ft.send(M.MAVLink_hil_sensor_message(t_us, *([0.0] * 12), 0, 0), time_s=k * dt)
+            got.append([m for m in ft.recv(1.0) if m.get_type() == "HIL_ACTUATOR_CONTROLS"][0].controls[0])
+        assert ft.counters_faults.up_received > len(inner.sensors_seen)  # duplicates were received
+        np.testing.assert_array_equal(got, reference)
+
+
 def test_latency_in_periods_and_fifo_jitter():
     dt = 0.004
     inner, ft, got = _run_link(LinkFaults(latency_s=0.01), n=300)  # 10 ms each way -> 3 periods each

@@ -15,7 +15,11 @@ deterministic, bit for bit:
   an outage).
 * **Loss.**  Each packet is lost with probability ``loss_fraction``, each
   direction on its own generator (``default_rng([seed, 0x11F7, direction])``,
-  two draws per packet: loss, jitter).
+  two draws per packet: loss, jitter).  The draws belong to the period, not
+  to the message: an answer received twice in a period (the autopilot
+  answering a period the plant sent again after a lockstep timeout, which
+  depends on the machine's load) shares the first one's fate and leaves
+  the later periods' draws where they were.
 * **Latency and jitter.**  A packet sent at t arrives at
   t + ``latency_s`` + U(0, ``jitter_s``), rounded up to the next sensor
   period (the loop's resolution), never before the packet sent ahead of it
@@ -128,6 +132,7 @@ class FaultyTransport:
         self._down: list = []  # (deliver_us, [(msg, time_s)])
         self._up: list = []  # (deliver_us, controls)
         self._last_deliver = [0, 0]
+        self._drawn = [None, None]  # per direction: (period [us], its decision) of the latest draw
         self._awaiting: set = set()
         self._now_us = 0
         self._answer_due = False
@@ -156,6 +161,15 @@ class FaultyTransport:
             return None
         if now_us < round(f.start_s * 1e6):
             return now_us
+        drawn = self._drawn[direction]
+        if drawn is not None and drawn[0] == now_us:
+            return drawn[1]  # a packet again in this period (a duplicate): the same fate, no new draw
+        deliver = self._draw(direction, now_us)
+        self._drawn[direction] = (now_us, deliver)
+        return deliver
+
+    def _draw(self, direction: int, now_us: int) -> int | None:
+        f = self.faults
         u_loss, u_jit = self._rng[direction].random(2)
         if u_loss < f.loss_fraction:
             return None
