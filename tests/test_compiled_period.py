@@ -197,3 +197,89 @@ def test_the_compiled_periods_cache_is_dropped_when_a_kernel_source_changes(tmp_
     (tmp_path / "period_kernel_sources.sha256").write_text("an older kernel")
     period._drop_stale_cache(fake, wing)
     assert flushed == [0, 1, 2, 0, 1, 2]
+
+
+# ------------------------------------------------------------------ step(): the one-period kernel
+def test_step_runs_the_compiled_period_with_the_reference_numbers(fa, tmp_path):
+    """Plant.step (the lockstep / real-time path) on the compiled one-period kernel against the
+    per-period path: the same outputs (every field of every PlantOutput) and truth log bit for
+    bit, through command changes (the first RK4 stage recomputed), held commands (the auxiliary
+    stage's x_dot reused), a wind change, noise off and on, GPS and non-GPS periods."""
+    ref, new = _pair(fa, tmp_path)
+    calls = []
+    kern = period.compiled()
+    real = kern._period
+    rng = np.random.default_rng(4)
+    cmds = [ref.trim_command + 0.05 * rng.normal(size=7) * (i % 3 == 0) for i in range(400)]
+    for i, c in enumerate(cmds):
+        if i == 150:
+            for p in (ref, new):
+                p.set_wind((2.0, -1.0, 0.4))
+        if i == 200:
+            for p in (ref, new):
+                p.set_noise(False)
+        if i == 260:
+            for p in (ref, new):
+                p.set_noise(True)
+        cmd = np.clip(c, -1.0, 1.0) if i % 3 == 0 else None
+        a = ref.step(cmd)
+        kern._period = lambda *args: (calls.append(1), real(*args))[1]
+        try:
+            b = new.step(cmd)
+        finally:
+            kern._period = real
+        _same(a, b)
+        _same(ref.aux, new.aux)
+    assert len(calls) == 400  # every period on the kernel
+    assert new.counters == ref.counters
+    assert np.array_equal(ref.env, new.env)
+    ref.close(), new.close()
+    truth = _truth_equal(tmp_path)
+    assert np.ptp(truth["x"][:, fa.layout.index("phi")]) > 1e-3
+
+
+def test_step_after_compiled_run_and_with_faults_and_a_sensor_filter(fa, tmp_path):
+    """step() after run()'s compiled periods (the auxiliary record not at hand), with an actuator
+    fault active and an output filter (both outside the kernel's stages): the reference numbers."""
+    from hale_sitl.runtime.actuators import ActuatorFault
+
+    ref, new = _pair(fa, tmp_path)
+    faults = [ActuatorFault(channel=5, kind="stuck", start_s=0.3, end_s=0.8)]
+
+    def filt(out):
+        return dataclasses.replace(out, imu=dataclasses.replace(out.imu, gyro_b_rad_s=out.imu.gyro_b_rad_s + 0.01))
+
+    for p in (ref, new):
+        p.actuators.set_faults(faults)
+        p.run(0.25)
+        p.output_filter = filt
+    cmd = ref.trim_command.copy()
+    cmd[6] += 0.05
+    for i in range(200):
+        _same(ref.step(cmd if i == 5 else None), new.step(cmd if i == 5 else None))
+    ref.close(), new.close()
+    _truth_equal(tmp_path)
+
+
+def test_step_at_a_bound_and_a_refused_state_take_the_per_period_path(fa, tmp_path, monkeypatch):
+    ref, new = _pair(fa, tmp_path, PlantConfig(seed=1))
+    errors = []
+    for p in (ref, new):
+        c = p.trim_command.copy()
+        c[5] = 1.0
+        with pytest.raises(DivergenceError) as e:
+            for _ in range(5000):
+                p.step(c)
+        errors.append((str(e.value), e.value.time_s, p.counters.steps))
+        p.close()
+    assert errors[0] == errors[1]
+    _truth_equal(tmp_path)
+    ref, new = _pair(fa, tmp_path / "refused")
+    kern = period.compiled()
+
+    def refused(*args):
+        raise ZeroDivisionError("division by zero")
+
+    monkeypatch.setattr(kern, "_period", refused)
+    for _ in range(60):
+        _same(ref.step(None), new.step(None))

@@ -63,7 +63,8 @@ from hale_sitl.model.layout import INPUT_NAMES
 from hale_sitl.model.model import FlexibleAircraft
 from hale_sitl.environment.atmosphere import STANDARD_GRAVITY, Air, IsaTable, environment_vector, isa_table
 from hale_sitl.sensors.geodesy import GeodeticOrigin
-from hale_sitl.sensors.models import SensorConfig, SensorSuite
+from hale_sitl.sensors.airdata import RHO0_KG_M3
+from hale_sitl.sensors.models import SensorConfig, SensorSuite, quaternion_from_euler
 from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth
 
 from .actuators import ActuatorModel
@@ -258,6 +259,9 @@ class Plant:
         self.recorder = recorder
         self.compiled_period = compiled if compiled_period is None else bool(compiled_period)
         self._period_constants = None  # built on the first compiled run
+        self._noise_list = None  # step()'s compiled path: the noise sources and their bias, sigma
+        self._aux_env = None  # the env and inputs of self.aux's x_dot (step()'s compiled path)
+        self._aux_u = np.zeros(0)
         self.counters = PlantCounters()
         self._diverged_in_kernel = ""
         self.dt = 1.0 / config.sensor_rate_hz
@@ -375,6 +379,8 @@ class Plant:
         x, t = self.x, self.time_s
         n = self.config.substeps
         u = act.advance(self.dt, t)
+        if self.compiled_period and self.disturbance is None and self._step_compiled(x, u):
+            return self.output  # stages 2-6 in one compiled call (the same numbers)
         # 2. integration: the sub-steps in one compiled call (and V of every state for the truth log)
         rec, mt = self.recorder, self.fa.tensors
         traj, V_rows = self._integrate(t, x, u, n, rec is not None)
@@ -446,6 +452,157 @@ class Plant:
         return self.output
 
     # ---------------------------------------------------------- compiled periods
+    def _constants(self):
+        """The :class:`~hale_sitl.runtime.period.PeriodConstants` of this plant (built once)."""
+        if self._period_constants is None:
+            from . import period
+
+            self._period_constants = period.period_constants(self, dict(
+                twist=TIP_TWIST_LIMIT_RAD, pitch=PITCH_LIMIT_RAD, cl_max=CL_MAX_STALL, stall=STALL_FRACTION,
+                mach=MACH_LIMIT))
+        return self._period_constants
+
+    def _step_compiled(self, x: np.ndarray, u: np.ndarray) -> bool:
+        """Stages 2-6 of :meth:`step` (after the actuators gave ``u``) in one compiled call
+        (:func:`hale_sitl.runtime.period._period`, the one-period kernel of :meth:`run`): the same
+        truth rows, state, environment and auxiliary record, and the same :class:`PlantOutput`
+        bit for bit (the readings the kernel sums differently from numpy's small products -- the
+        magnetometer, the GPS velocity, the pitot, the ELASTIC gauges -- and the records' other
+        numbers are taken here from the kernel's auxiliary record by the per-period path's own
+        expressions).  Returns False, having changed nothing, when the period is not done there
+        (a screen at a bound, a refused state): :meth:`step` then runs its per-period path."""
+        from . import period
+
+        pc, kern, mt = self._constants(), period.compiled(), self.fa.tensors
+        L, n, s = self.layout, self.config.substeps, self.sensors
+        aux = self.aux
+        fresh = aux.x is x  # the auxiliary record is this state's (not after run()'s compiled periods)
+        fallback = (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError)
+        if fresh:
+            V_c, xdot_c, u_prev = aux.V, aux.x_dot, self._aux_u
+        else:
+            try:
+                V_c = self.kernel.velocities(x, mt)
+            except fallback:
+                return False
+            xdot_c, u_prev = V_c, u  # unused (prev_valid False)
+        prev_valid = fresh and self.env is self._aux_env and u_prev.shape == u.shape
+        noises = self._noise_list
+        if noises is None:
+            noises = self._noise_list = self._noises()
+            self._noise_bias = tuple(np.ascontiguousarray(z.bias, dtype=float) for z in noises)
+            self._noise_sigma = tuple(np.ascontiguousarray(z.white_sigma, dtype=float) for z in noises)
+        gps_due = (self.step_index + 1) % self.gps_every == 0
+        rows = np.zeros(len(noises), np.int64)
+        on = np.zeros(len(noises), np.int64)
+        used = []
+        for i, z in enumerate(noises):  # each sensor's next white draw, as its own _draw() would give it
+            if z.enabled:
+                on[i] = 1
+                if gps_due or (i != period.I_GPS_POS and i != period.I_GPS_VEL):
+                    if z._next >= z._block.shape[0]:
+                        z._draw()  # the next block (the stream where _draw leaves it)
+                        z._next -= 1
+                    rows[i] = z._next
+                    used.append(z)
+        draws = tuple(z._block for z in noises)
+        wing = s.wing_sensors
+        filtered = wing.filtered if wing.filtered is not None and wing.filtered.size else np.zeros(0)
+        nx, nV = x.size, L.n_velocity
+        traj, V_rows, env_n = np.empty((n, nx)), np.empty((n, nV)), np.empty(6)
+        xdot, V, Vd, C, air_b, f_imu = (np.empty(nx), np.empty(nV), np.empty(nV), np.empty((3, 3)), np.empty(3),
+                                        np.empty(3))
+        row = np.empty(period.S_WING + filtered.size)
+        try:
+            status = kern._period(self.step_index, x, V_c, xdot_c, u_prev, prev_valid, u, self.env,
+                                  np.asarray(self.wind_ned, dtype=float), mt, pc, draws, rows, self._noise_bias,
+                                  self._noise_sigma, on, filtered, True, traj, V_rows, env_n, xdot, V, Vd, C,
+                                  air_b, f_imu, row)
+        except fallback:
+            return False
+        if status != period.STATUS_DONE:
+            return False
+        for z in used:
+            z._next += 1
+        # commit: the truth rows, the state, counters (as the per-period path)
+        act, rec, ns = self.actuators, self.recorder, n
+        self.counters.rhs_calls += 4 * ns + 1
+        self.counters.physics_steps += ns
+        if rec is not None:
+            V_rows[ns - 1] = V
+            d, _V = self._derived(traj, V_rows)
+            k0 = self.step_index * ns + 1
+            for i in range(ns):
+                rec.append((k0 + i) * self.h, traj[i], u, act.command, d[i])
+        x = traj[-1]
+        self.x, self.time_s = x, (self.step_index * ns + ns) * self.h
+        self.step_index += 1
+        self.counters.steps += 1
+        t = self.time_s
+        alt = self.origin.alt_m - float(x[self._i_Z])
+        tips = (x @ self._tip_map).tolist()
+        air = self.air = self.isa(alt)
+        self.env = self._aux_env = env_n
+        self._aux_u = u.copy()
+        self._wind_origin = self.wind_ned
+        self.aux = Auxiliary(t, x, V, xdot, Vd, C, air_b, self._wind_origin, air, dict(zip(TIP_NAMES, tips)))
+        # the PlantOutput of _measure, from the kernel's row and auxiliary record
+        v, w = V[L.V_v], V[L.V_omega]
+        a = air_b
+        tas = math.sqrt(a.dot(a))  # = numpy.linalg.norm(a), to the bit
+        q_dyn = 0.5 * air.density_kg_m3 * tas * tas
+        bias, sigma = self._noise_bias, self._noise_sigma
+
+        def noisy(i, true):  # Noise.apply with the draw of rows[i]
+            z = noises[i]
+            if not z.enabled:
+                return np.array(true, dtype=float, copy=True)
+            return np.asarray(true, float) + bias[i] + z._block[rows[i]] * sigma[i]
+
+        dz = noises[period.I_DIFF]
+        diff = (q_dyn + dz._bias0 + dz._block_scalars[rows[period.I_DIFF]] * dz._sigma0 if dz.enabled
+                else float(q_dyn))
+        p_abs = float(row[period.S_BARO])
+        imu = ImuSample(time_s=t, accel_b_m_s2=row[period.S_ACCEL:period.S_ACCEL + 3],
+                        gyro_b_rad_s=row[period.S_GYRO:period.S_GYRO + 3],
+                        mag_b_gauss=noisy(period.I_MAG, C @ s.m_ned), abs_pressure_pa=p_abs,
+                        diff_pressure_pa=diff, pressure_alt_m=s.isa.pressure_altitude(p_abs),
+                        temperature_c=float(row[period.S_TEMP]))
+        vel_ned = C.T @ v
+        gps = None
+        if self.step_index % self.gps_every == 0:
+            gp = row[period.S_GPS_POS:period.S_GPS_POS + 3]
+            lat, lon, galt = self.origin.to_geodetic(gp[0], gp[1], gp[2])
+            white = s.config.figures.gps_pos_white_m
+            gps = GpsSample(time_s=t, lat_deg=lat, lon_deg=lon, alt_m=galt, vel_ned_m_s=noisy(period.I_GPS_VEL, vel_ned),
+                            eph_m=float(np.hypot(*white[:2])) if s.noise_enabled else 0.1,
+                            epv_m=float(white[2]) * 2 if s.noise_enabled else 0.1)
+        R = np.asarray(x[L.R], float)
+        eul = np.asarray(x[L.theta], float)
+        lat, lon, talt = self.origin.to_geodetic(*R)
+        truth = StateTruth(time_s=t, lat_deg=lat, lon_deg=lon, alt_m=talt, vel_ned_m_s=vel_ned,
+                           quat_wxyz=quaternion_from_euler(*eul), omega_b_rad_s=np.array(w, copy=True),
+                           accel_b_m_s2=f_imu, airspeed_true_m_s=tas,
+                           airspeed_indicated_m_s=tas * math.sqrt(air.density_kg_m3 / RHO0_KG_M3),
+                           euler_rad=np.array(eul, copy=True))
+        g_b = C @ np.array([0.0, 0.0, self.g])
+        motion = [Vd[L.V_v].tolist(), w.tolist(), v.tolist(), Vd[L.V_omega].tolist(), g_b.tolist()]
+        xc, Vc = np.array(x, dtype=float), np.array(V, dtype=float)
+        q_r, q_l = xc[L.q_r], xc[L.q_l]
+        true = np.array([s._tip_specific_force_z(None, "r", q_r, Vc[L.V_s_r], Vd[L.V_s_r], motion),
+                         s._tip_specific_force_z(None, "l", q_l, Vc[L.V_s_l], Vd[L.V_s_l], motion),
+                         s.EI_root * float(s.U2_root @ q_r), s.EI_root * float(s.U2_root @ q_l)])
+        meas = noisy(period.I_WING, true).tolist()
+        elastic = ElasticSample(time_s=t, q_r=q_r, q_l=q_l, xi_r=xc[L.xi_r], xi_l=xc[L.xi_l], s_r=Vc[L.V_s_r],
+                                s_l=Vc[L.V_s_l], eta_r=Vc[L.V_eta_r], eta_l=Vc[L.V_eta_l],
+                                tip_accel_z_r_m_s2=meas[0], tip_accel_z_l_m_s2=meas[1],
+                                root_bending_moment_r_nm=meas[2], root_bending_moment_l_nm=meas[3], **self.aux.tips)
+        self.output = PlantOutput(time_s=t, step=self.step_index, imu=imu, gps=gps, truth=truth, elastic=elastic,
+                                  controls=act.command.copy(), wing=row[period.S_WING:])
+        if self.output_filter is not None:
+            self.output = self.output_filter(self.output)
+        return True
+
     def _compiled_periods_free(self, m: int) -> int:
         """How many of the next ``m`` periods the compiled kernel may do: none with a
         disturbance or an output filter, none past the start of an actuator fault."""
@@ -469,11 +626,7 @@ class Plant:
         refused a state and the ``m`` periods were done by :meth:`step` instead)."""
         from . import period
 
-        if self._period_constants is None:
-            self._period_constants = period.period_constants(self, dict(
-                twist=TIP_TWIST_LIMIT_RAD, pitch=PITCH_LIMIT_RAD, cl_max=CL_MAX_STALL, stall=STALL_FRACTION,
-                mach=MACH_LIMIT))
-        pc, kern = self._period_constants, period.compiled()
+        pc, kern = self._constants(), period.compiled()
         act, s, rec, n = self.actuators, self.sensors, self.recorder, self.config.substeps
         k0 = self.step_index
         gps_counts = sum(1 for k in range(k0 + 1, k0 + m + 1) if k % self.gps_every == 0)
@@ -612,6 +765,7 @@ class Plant:
         except (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError) as e:
             raise DivergenceError(self.time_s, "state", f"has a singular mass matrix ({type(e).__name__}: {e})")
         self.counters.rhs_calls += 1
+        self._aux_env, self._aux_u = self.env, self.actuators.u.copy()  # x_dot's inputs (step()'s compiled path)
         return Auxiliary(self.time_s, x, V, xdot, V_dot, C, air_b, self._wind_origin, self.air, dict(zip(TIP_NAMES, tips)))
 
     def _check_air(self, aux: Auxiliary) -> None:
