@@ -157,7 +157,8 @@ def mass_matrix(qb, mt):
     """M(q) of Eq. (7) from its exact quadratic expansion in the bending coordinates."""
     R = _omega_rows(qb, mt)
     w0 = mt.V_w
-    M = mt.M0 + 0.0 * qb[0] if mt.nb2 else mt.M0 * 1.0  # a copy, complex when q is
+    M = np.empty((mt.nV, mt.nV), R.dtype)  # complex when q is (R's dtype is q's, also without q)
+    M[:, :] = mt.M0
     for r in range(3):
         for c in range(mt.nV):
             M[w0 + r, c] = R[r, c]
@@ -218,7 +219,7 @@ def mass_solve(factor, b, mt):
     nV, w0 = mt.nV, mt.V_w
     ic, Lc, dci = mt.i_c, mt.Lc, mt.dc_inv
     nc = ic.shape[0]
-    buf = np.empty(nc + 3 + nV, b.dtype)  # z, V_omega, V: one array
+    buf = np.full(nc + 3 + nV, 0.0 * (b[0] + ds[0]))  # z, V_omega, V: one array, complex when b or M(q) is
     z, vw, V = buf[0:nc], buf[nc:nc + 3], buf[nc + 3:]
     for i in range(nc):  # z = Lc^-1 b_c
         acc = b[ic[i]]
@@ -259,12 +260,13 @@ def kinetic_gradient(qb, V, mt):
     """
     nq, nV, w0 = mt.nb2, mt.nV, mt.V_w
     m = 3 * nV
-    W = np.empty(m, V.dtype)
+    zero = 0.0 * (np.sum(qb) + V[0])  # complex when q or V is
+    W = np.full(m, zero)
     for r in range(3):
         wr = V[w0 + r]
         for c in range(nV):
             W[r * nV + c] = wr * V[c] * (0.5 if w0 <= c < w0 + 3 else 1.0)
-    T = np.empty((nq, nq), V.dtype)  # T_jk = Rq2_jk . W, symmetric
+    T = np.full((nq, nq), zero)  # T_jk = Rq2_jk . W, symmetric
     for j in range(nq):
         for k in range(j, nq):
             acc = 0.0 * W[0]
@@ -273,7 +275,7 @@ def kinetic_gradient(qb, V, mt):
                 acc += mt.Rq2[row, i] * W[i]
             T[j, k] = acc
             T[k, j] = acc
-    g = np.empty(nq, V.dtype)
+    g = np.full(nq, zero)
     for j in range(nq):
         acc = 0.0 * W[0]
         for i in range(m):
@@ -560,16 +562,17 @@ def _mass_rate_times_velocity(qb, V, mt):
     nq, nV, w0 = mt.nb2, mt.nV, mt.V_w
     m = 3 * nV
     sb = V[mt.V_s:mt.V_s + nq]
-    dRdt = np.empty(m, V.dtype)
+    zero = 0.0 * (np.sum(qb) + V[0])  # complex when q or V is
+    dRdt = np.full(m, zero)
     for i in range(m):
-        acc = 0.0 * V[0]
+        acc = zero
         for j in range(nq):
             c = mt.Rq1[j, i]
             for k in range(nq):
                 c += qb[k] * mt.Rq2[j * nq + k, i]
             acc += sb[j] * c
         dRdt[i] = acc
-    out = np.empty(nV, V.dtype)
+    out = np.full(nV, zero)
     for c in range(nV):  # the omega columns: dRdt^T omega
         out[c] = dRdt[c] * V[w0] + dRdt[nV + c] * V[w0 + 1] + dRdt[2 * nV + c] * V[w0 + 2]
     for r in range(3):  # the omega rows, block (omega, omega) once
