@@ -55,14 +55,17 @@ ENV_POINT_WIND = 6
 
 def euler_dcm(phi, theta, psi):
     """C: NED -> body for 3-2-1 Euler angles (vector_b = C vector_ned)."""
-    cf, sf = np.cos(phi), np.sin(phi)
-    ct, st = np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
-    return np.array([
-        [ct * cp, ct * sp, -st],
-        [sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct],
-        [cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct],
-    ])
+    return _dcm(np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi))
+
+
+def _dcm(cf, sf, ct, st, cp, sp):
+    """:func:`euler_dcm` from the cosines and sines of the angles, filled in place (compiled, a
+    nested-list ``np.array`` costs more than the trigonometry)."""
+    C = np.empty((3, 3), type(cf * ct * cp))  # complex when any angle is
+    C[0, 0], C[0, 1], C[0, 2] = ct * cp, ct * sp, -st
+    C[1, 0], C[1, 1], C[1, 2] = sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct
+    C[2, 0], C[2, 1], C[2, 2] = cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct
+    return C
 
 
 def _cross(a, b):
@@ -266,20 +269,53 @@ def kinetic_gradient(qb, V, mt):
         wr = V[w0 + r]
         for c in range(nV):
             W[r * nV + c] = wr * V[c] * (0.5 if w0 <= c < w0 + 3 else 1.0)
-    T = np.full((nq, nq), zero)  # T_jk = Rq2_jk . W, symmetric
+    # T_jk = Rq2_jk . W (symmetric: j <= k), Rq1_j . W: every sum from 0 W_0 over i in order, four
+    # sums side by side in one pass over i (independent chains overlap)
+    T = np.full((nq, nq), zero)
+    g = np.full(nq, zero)
+    n_sums = nq * (nq + 1) // 2 + nq
+    rows = np.empty(n_sums, np.int64)  # sum s: Rq2 row (s < nq (nq + 1) / 2) or Rq1 row
+    s = 0
     for j in range(nq):
         for k in range(j, nq):
-            acc = 0.0 * W[0]
-            row = j * nq + k
-            for i in range(m):
-                acc += mt.Rq2[row, i] * W[i]
-            T[j, k] = acc
-            T[k, j] = acc
-    g = np.full(nq, zero)
+            rows[s] = j * nq + k
+            s += 1
     for j in range(nq):
-        acc = 0.0 * W[0]
+        rows[s] = j
+        s += 1
+    n2 = nq * (nq + 1) // 2
+    out = np.full(n_sums, zero)
+    for s0 in range(0, n_sums, 4):
+        a0 = a1 = a2 = a3 = 0.0 * W[0]
+        A0 = mt.Rq2 if s0 < n2 else mt.Rq1
+        A1 = mt.Rq2 if s0 + 1 < n2 else mt.Rq1
+        A2 = mt.Rq2 if s0 + 2 < n2 else mt.Rq1
+        A3 = mt.Rq2 if s0 + 3 < n2 else mt.Rq1
+        r0 = rows[s0]
+        r1 = rows[min(s0 + 1, n_sums - 1)]
+        r2 = rows[min(s0 + 2, n_sums - 1)]
+        r3 = rows[min(s0 + 3, n_sums - 1)]
         for i in range(m):
-            acc += mt.Rq1[j, i] * W[i]
+            wi = W[i]
+            a0 += A0[r0, i] * wi
+            a1 += A1[r1, i] * wi
+            a2 += A2[r2, i] * wi
+            a3 += A3[r3, i] * wi
+        out[s0] = a0
+        if s0 + 1 < n_sums:
+            out[s0 + 1] = a1
+        if s0 + 2 < n_sums:
+            out[s0 + 2] = a2
+        if s0 + 3 < n_sums:
+            out[s0 + 3] = a3
+    s = 0
+    for j in range(nq):
+        for k in range(j, nq):
+            T[j, k] = out[s]
+            T[k, j] = out[s]
+            s += 1
+    for j in range(nq):
+        acc = out[n2 + j]
         for k in range(nq):
             acc += qb[k] * T[j, k]
         g[j] = acc
@@ -311,7 +347,7 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     # one array for the results F, M, Q, Theta (zeros) and the per-strip intermediates of the
     # passes (deformed z of the point, forward and normal inflow components, |v_bar|^2, the angle
     # of attack): one allocation
-    base = np.zeros(6 + nq + nt + 5 * ns) + zero
+    base = np.full(6 + nq + nt + 5 * ns, zero)
     F, M, Q, Th = base[0:3], base[3:6], base[6:6 + nq], base[6 + nq:6 + nq + nt]
     o = 6 + nq + nt
     w_rz, w_b, w_an = base[o:o + ns], base[o + ns:o + 2 * ns], base[o + 2 * ns:o + 3 * ns]
@@ -460,7 +496,8 @@ def _xdot(x, V, u, env, mt):
     v_b, omega_b = V[vv:vv + 3], V[vw:vw + 3]
     sb, eta = V[vs:vs + nb2], V[ve:ve + nt2]
     phi, theta, psi = x[it], x[it + 1], x[it + 2]
-    C = euler_dcm(phi, theta, psi)
+    sf, cf, ct = np.sin(phi), np.cos(phi), np.cos(theta)  # once, for C and theta_dot
+    C = _dcm(cf, sf, ct, np.sin(theta), np.cos(psi), np.sin(psi))
     F, M, Q, Th = _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt)
     g = kinetic_gradient(qb, V, mt)
     out = np.empty(x.shape[0], F.dtype)  # complex when any argument is (the loads are)
@@ -468,10 +505,9 @@ def _xdot(x, V, u, env, mt):
     w0, w1, w2 = omega_b[0], omega_b[1], omega_b[2]
     for i in range(3):  # R_dot = C^T v
         out[mt.i_R + i] = C[0, i] * v0 + C[1, i] * v1 + C[2, i] * v2
-    sf, cf = np.sin(phi), np.cos(phi)  # theta_dot = E^-1 omega
-    out[it] = w0 + (w1 * sf + w2 * cf) * np.tan(theta)
+    out[it] = w0 + (w1 * sf + w2 * cf) * np.tan(theta)  # theta_dot = E^-1 omega
     out[it + 1] = w1 * cf - w2 * sf
-    out[it + 2] = (w1 * sf + w2 * cf) / np.cos(theta)
+    out[it + 2] = (w1 * sf + w2 * cf) / ct
     for i in range(nb2):  # q_dot = s, xi_dot = eta
         out[iq + i] = sb[i]
     for i in range(nt2):
@@ -713,7 +749,7 @@ as one: it holds only compiled functions (no state, nothing a caller can change 
 see: the functions take every input as an argument), it is set once and never replaced, and
 building it twice would only compile twice.  It is a memo so that every caller shares numba's
 in-memory dispatchers instead of each loading the on-disk cache again (~0.5 s)."""
-_KERNEL_FUNCTIONS = ("euler_dcm", "_cross", "_matvec", "_row_dot", "_solve_spd", "_omega_rows_flat", "_omega_rows",
+_KERNEL_FUNCTIONS = ("euler_dcm", "_dcm", "_cross", "_matvec", "_row_dot", "_solve_spd", "_omega_rows_flat", "_omega_rows",
                      "_omega_rows_gradient", "mass_matrix", "mass_factor", "mass_solve", "kinetic_gradient", "_loads",
                      "euler_rates", "generalized_forces", "_xdot", "rhs", "velocities", "rhs_quasi_rigid",
                      "rhs_restrained", "_mass_rate_times_velocity", "accelerations", "rk4_trajectory", "rk4_steps", "motion",
