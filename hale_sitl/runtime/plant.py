@@ -291,6 +291,8 @@ class Plant:
         self.kernel.rk4_trajectory(0.0, self.x, self.actuators.u, self.env, mt, self.h, 1)
         self.aux = self._check()
         self.output = self._measure(self.aux)
+        if self.compiled_period:  # and step()'s one-period kernel (its first compile: tens of seconds)
+            self._warm_step_kernel()
 
     # ---------------------------------------------------------- settings
     @property
@@ -461,6 +463,32 @@ class Plant:
                 twist=TIP_TWIST_LIMIT_RAD, pitch=PITCH_LIMIT_RAD, cl_max=CL_MAX_STALL, stall=STALL_FRACTION,
                 mach=MACH_LIMIT))
         return self._period_constants
+
+    def _warm_step_kernel(self) -> None:
+        """Compile (or load from numba's cache) the one-period kernel of :meth:`_step_compiled` with
+        its arguments' types, on throw-away buffers and with the noise off (no draw is read): nothing
+        of the plant changes."""
+        from . import period
+
+        x, u, mt, L, n = self.x, self.actuators.u, self.fa.tensors, self.layout, self.config.substeps
+        noises = self._noises()
+        k = len(noises)
+        wing = self.sensors.wing_sensors
+        filtered = np.array(wing.filtered, dtype=float) if wing.filtered is not None else np.zeros(0)
+        nx, nV = x.size, L.n_velocity
+        try:
+            self._warm_call(period, x, u, mt, noises, k, filtered, n, nx, nV)
+        except (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError):
+            pass  # compiled all the same; step() falls back where the kernel refuses a state
+
+    def _warm_call(self, period, x, u, mt, noises, k, filtered, n, nx, nV) -> None:
+        period.compiled()._period(
+            self.step_index, x, self.aux.V, self.aux.x_dot, u.copy(), False, u, self.env,
+            np.asarray(self.wind_ned, dtype=float), mt, self._constants(), tuple(z._block for z in noises),
+            np.zeros(k, np.int64), tuple(np.ascontiguousarray(z.bias, dtype=float) for z in noises),
+            tuple(np.ascontiguousarray(z.white_sigma, dtype=float) for z in noises), np.zeros(k, np.int64),
+            filtered, True, np.empty((n, nx)), np.empty((n, nV)), np.empty(6), np.empty(nx), np.empty(nV),
+            np.empty(nV), np.empty((3, 3)), np.empty(3), np.empty(3), np.empty(period.S_WING + filtered.size))
 
     def _step_compiled(self, x: np.ndarray, u: np.ndarray) -> bool:
         """Stages 2-6 of :meth:`step` (after the actuators gave ``u``) in one compiled call
