@@ -12,6 +12,8 @@ run (compare figures as ratios within a run: the machine is shared):
   (the autopilot's parse of the period's datagram and the plant's of the answer), and autopilot
   (its CPU per period in the closed loop, from ``/proc``);
 * the same period with a disturbance (the wind at every aerodynamic point);
+* ``Plant.step`` (the lockstep / real-time path) per period, per-period path against the compiled
+  one-period kernel, with and without a truth log;
 * real-time factors: batch (plant alone, sensors on; with and without a truth log) one step per
   period (``RunLoop`` batch) and in compiled periods (``Plant.run``, two runs each, with the cost
   of a compiled period split into its parts inside numba), lockstep over
@@ -151,6 +153,65 @@ def compiled_period_us(plant, sim_s=2.0) -> dict:
            "auxiliary": in_kernel_us(k.auxiliary, (0.0, x, u, env, mt))}
     out["rest"] = max(total - sum(out.values()), 0.0)
     return {"total": total, **out}
+
+
+def step_paths_us(fa, n=500) -> dict:
+    """us of thread CPU per ``Plant.step`` (the lockstep / real-time path): the per-period path
+    (``compiled_period=False``: the stages one Python call each) against the compiled one-period
+    kernel (stages 2-6 in one call, the records built in Python), without and with a truth log, a
+    held command and a command every period (the first RK4 stage recomputed).  Best of 5 blocks."""
+    from hale_sitl.runtime.plant import PlantConfig, make_plant
+
+    out = {}
+    for log in (False, True):
+        with tempfile.TemporaryDirectory() as d:
+            for compiled in (False, True):
+                plant = make_plant(PlantConfig(), fa=fa, log_dir=d + f"/{compiled}" if log else None)
+                plant.compiled_period = compiled
+                cmd = plant.trim_command.copy()
+                plant.step(cmd)
+                cmds = [cmd + 1e-4 * (i % 2) for i in range(2)]
+                i = [0]
+
+                def changing():
+                    i[0] += 1
+                    plant.step(cmds[i[0] % 2])
+
+                key = ("compiled_step" if compiled else "per_period_path") + ("_truth_log" if log else "")
+                out[key] = {"held": round(per_call_us(plant.step, (None,), n=n), 1),
+                            "command_each_period": round(per_call_us(changing, n=n), 1)}
+                plant.close()
+    return out
+
+
+def lockstep_run(fa, sim_s: float, compiled_step: bool) -> dict:
+    """Lockstep over UDP loopback against the trivial controller process: the real-time factor and
+    this process's CPU per sensor period (plant, HIL encode / decode, loop; the controller is the
+    other process)."""
+    from hale_sitl.mavlink.hil import HilLink
+    from hale_sitl.runtime.loop import RunLoop
+    from hale_sitl.runtime.plant import PlantConfig, make_plant
+
+    plant = make_plant(PlantConfig(), fa=fa)
+    plant.compiled_period = compiled_step
+    hil = HilLink("udpin:127.0.0.1:0")
+    url = f"udpout:127.0.0.1:{hil.transport.local_address[1]}"
+    proc = multiprocessing.get_context("fork").Process(
+        target=trivial_controller, args=(url, [float(v) for v in plant.trim_command], sim_s * 10 + 30))
+    proc.start()
+    try:
+        loop = RunLoop(plant, "lockstep", hil=hil, connect_timeout_s=20.0)
+        loop.wait_for_autopilot()
+        c0 = time.process_time()
+        st = loop.run(sim_s)
+        cpu = time.process_time() - c0
+    finally:
+        proc.join(timeout=10)
+        if proc.is_alive():
+            proc.terminate()
+        hil.close()
+    return {"real_time_factor": round(st.real_time_factor, 2),
+            "plant_process_cpu_us_per_period": round(cpu / max(st.steps, 1) * 1e6, 1)}
 
 
 # ------------------------------------------------------------------ the period, stage by stage
@@ -426,6 +487,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON document instead of a table")
     ap.add_argument("--fly-only", action="store_true",
                     help="only the closed-loop runs (e.g. of another tree: PYTHONPATH=TREE python tools/bench.py --fly-only)")
+    ap.add_argument("--step-only", action="store_true",
+                    help="only Plant.step's two paths (per-period, compiled one-period kernel) and the lockstep "
+                         "run with each (--lockstep-s): one JSON document")
     ap.add_argument("--batch-only", action="store_true",
                     help="only the rhs and the batch plant (Plant.run, two runs each, wall and CPU): one JSON line; "
                          "e.g. of another tree, for a before/after in one session: PYTHONPATH=TREE python "
@@ -433,6 +497,17 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.batch_only:
         print(json.dumps(batch_only(args.batch_s)))
+        return 0
+    if args.step_only:
+        from hale_sitl.model.model import FlexibleAircraft
+
+        fa = FlexibleAircraft.from_file()
+        res = {"load_before": load_average(), "step_us": step_paths_us(fa)}
+        if args.lockstep_s > 0:
+            res["lockstep"] = {key: lockstep_run(fa, args.lockstep_s, compiled)
+                               for key, compiled in (("per_period_path", False), ("compiled_step", True))}
+        res["load_after"] = load_average()
+        print(json.dumps(res, indent=1))
         return 0
     if args.fly_only:
         res = {"machine": machine(), "load_before": load_average(), "fly_fast": {}}
@@ -510,22 +585,14 @@ def main(argv=None) -> int:
             "truth_log": {k_: round(v, 2) for k_, v in
                           compiled_period_us(make_plant(PlantConfig(), fa=fa, log_dir=log_dir)).items()}}
 
+    log("Plant.step: per-period path and compiled one-period kernel ...")
+    res["step_us"] = step_paths_us(fa)
     if args.lockstep_s > 0:
-        log(f"lockstep over UDP, trivial controller: {args.lockstep_s} s simulated ...")
-        plant = make_plant(PlantConfig(), fa=fa)
-        hil = HilLink("udpin:127.0.0.1:0")
-        url = f"udpout:127.0.0.1:{hil.transport.local_address[1]}"
-        proc = multiprocessing.get_context("fork").Process(
-            target=trivial_controller, args=(url, [float(v) for v in plant.trim_command], args.lockstep_s * 10 + 30))
-        proc.start()
-        try:
-            st = RunLoop(plant, "lockstep", hil=hil, connect_timeout_s=20.0).run(args.lockstep_s)
-        finally:
-            proc.join(timeout=10)
-            if proc.is_alive():
-                proc.terminate()
-            hil.close()
-        res["lockstep_trivial_real_time_factor"] = round(st.real_time_factor, 2)
+        log(f"lockstep over UDP, trivial controller: {args.lockstep_s} s simulated, per-period path and "
+            f"compiled step ...")
+        res["lockstep"] = {key: lockstep_run(fa, args.lockstep_s, compiled)
+                           for key, compiled in (("per_period_path", False), ("compiled_step", True))}
+        res["lockstep_trivial_real_time_factor"] = res["lockstep"]["compiled_step"]["real_time_factor"]
 
     if args.fly_s > 0:
         res["fly_fast"] = {}
@@ -579,9 +646,13 @@ def main(argv=None) -> int:
         parts = ", ".join(f"{name} {us:.1f}" for name, us in v.items() if name != "total")
         print(f"  {key:14s} {v['total']:6.1f} us per period: {parts} us (inside numba; rest = actuators, checks, "
               f"environment, sensors, truth rows, Python)")
-    if "lockstep_trivial_real_time_factor" in res:
-        print(f"lockstep  real-time factor {res['lockstep_trivial_real_time_factor']:.2f}  "
-              f"(UDP loopback, trivial pymavlink controller process)")
+    for key, v in res["step_us"].items():
+        print(f"step      {key:30s} {v['held']:7.1f} us held command, {v['command_each_period']:7.1f} us a new "
+              f"command each period (thread CPU per Plant.step)")
+    for key, v in res.get("lockstep", {}).items():
+        print(f"lockstep  {key:16s} real-time factor {v['real_time_factor']:.2f}, plant process CPU "
+              f"{v['plant_process_cpu_us_per_period']:.1f} us per period (UDP loopback, trivial pymavlink "
+              f"controller process)")
     for mode, v in res.get("fly_fast", {}).items():
         print(f"fly       --fast --feedback {mode:9s} real-time factor {v.get('real_time_factor')}  (steady "
               f"{v.get('steady_real_time_factor')}; per period: wall {v.get('wall_us_per_period')} us, plant CPU "
