@@ -107,12 +107,12 @@ def _lockstep_flight(fa, log_dir, compiled_step: bool):
     from hale_sitl.runtime import period
 
     kern, calls = period.compiled(), []
-    real = kern._period
-    kern._period = lambda *a: (calls.append(1), real(*a))[1]
+    real = kern.step_period
+    kern.step_period = lambda *a: (calls.append(1), real(*a))[1]
     try:
         st = RunLoop(plant, "lockstep", hil=link, notice=lambda line: None).run(1.0)
     finally:
-        kern._period = real
+        kern.step_period = real
         plant.close()
     return read_truth(log_dir), link.sent, st, len(calls)
 

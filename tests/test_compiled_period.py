@@ -208,7 +208,7 @@ def test_step_runs_the_compiled_period_with_the_reference_numbers(fa, tmp_path):
     ref, new = _pair(fa, tmp_path)
     calls = []
     kern = period.compiled()
-    real = kern._period
+    real = kern.step_period
     rng = np.random.default_rng(4)
     cmds = [ref.trim_command + 0.05 * rng.normal(size=7) * (i % 3 == 0) for i in range(400)]
     for i, c in enumerate(cmds):
@@ -223,11 +223,11 @@ def test_step_runs_the_compiled_period_with_the_reference_numbers(fa, tmp_path):
                 p.set_noise(True)
         cmd = np.clip(c, -1.0, 1.0) if i % 3 == 0 else None
         a = ref.step(cmd)
-        kern._period = lambda *args: (calls.append(1), real(*args))[1]
+        kern.step_period = lambda *args: (calls.append(1), real(*args))[1]
         try:
             b = new.step(cmd)
         finally:
-            kern._period = real
+            kern.step_period = real
         _same(a, b)
         _same(ref.aux, new.aux)
     assert len(calls) == 400  # every period on the kernel
@@ -280,6 +280,6 @@ def test_step_at_a_bound_and_a_refused_state_take_the_per_period_path(fa, tmp_pa
     def refused(*args):
         raise ZeroDivisionError("division by zero")
 
-    monkeypatch.setattr(kern, "_period", refused)
+    monkeypatch.setattr(kern, "step_period", refused)
     for _ in range(60):
         _same(ref.step(None), new.step(None))

@@ -43,6 +43,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from numba.typed import List
 
 from hale_sitl.model import dynamics
 from hale_sitl.model.dynamics import ENV_G, ENV_RHO, ENV_SOUND_SPEED, ENV_WIND, auxiliary, rk4_steps, velocities
@@ -400,10 +401,28 @@ def run_periods(n_periods, k0, x, u, target, klag, dmax, wind, env, mt, pc, draw
     return n_periods, STATUS_DONE, env_c
 
 
+def make_holder(mt, pc, bias, sigma):
+    """The run's constants (tensors, period constants, the noise sources' bias and sigma) in a
+    numba typed list: a compiled call unboxes the list in ~2 us, the ~100 arrays themselves in ~10
+    (:func:`step_period` takes it once per sensor period)."""
+    h = List()
+    h.append((mt, pc, bias, sigma))
+    return h
+
+
+def step_period(holder, k, xc, V_c, xdot_c, u_prev, prev_valid, un, env_c, wind, draws, rows, noise_on, filtered,
+                traj, V_rows, env_n, xdot_o, V_o, Vd_o, C_o, air_o, f_o, row):
+    """:func:`_period` with sensors, its constants from ``holder`` (:func:`make_holder`)."""
+    mt, pc, bias, sigma = holder[0]
+    return _period(k, xc, V_c, xdot_c, u_prev, prev_valid, un, env_c, wind, mt, pc, draws, rows, bias, sigma,
+                   noise_on, filtered, True, traj, V_rows, env_n, xdot_o, V_o, Vd_o, C_o, air_o, f_o, row)
+
+
 _COMPILED = None
 """The compiled namespace of :func:`compiled` (a process-wide memo of compiled functions only, as
 ``dynamics._COMPILED``)."""
-_FUNCTIONS = ("_noisy", "_specific_force3", "_tip_force_z", "_period", "run_periods")
+_FUNCTIONS = ("_noisy", "_specific_force3", "_tip_force_z", "_period", "run_periods", "make_holder",
+              "step_period")
 
 
 def compiled():

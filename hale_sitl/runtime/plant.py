@@ -259,7 +259,8 @@ class Plant:
         self.recorder = recorder
         self.compiled_period = compiled if compiled_period is None else bool(compiled_period)
         self._period_constants = None  # built on the first compiled run
-        self._noise_list = None  # step()'s compiled path: the noise sources and their bias, sigma
+        self._noise_list = None  # step()'s compiled path: the noise sources, their bias, sigma, the kernel's holder
+        self._holder = None
         self._aux_env = None  # the env and inputs of self.aux's x_dot (step()'s compiled path)
         self._aux_u = np.zeros(0)
         self.counters = PlantCounters()
@@ -464,6 +465,15 @@ class Plant:
                 mach=MACH_LIMIT))
         return self._period_constants
 
+    def _step_constants(self, kern) -> list:
+        """The noise sources of :meth:`_step_compiled`, their bias and sigma (the live arrays) and the
+        kernel's holder of the run's constants (:func:`hale_sitl.runtime.period.make_holder`)."""
+        noises = self._noise_list = self._noises()
+        self._noise_bias = tuple(np.ascontiguousarray(z.bias, dtype=float) for z in noises)
+        self._noise_sigma = tuple(np.ascontiguousarray(z.white_sigma, dtype=float) for z in noises)
+        self._holder = kern.make_holder(self.fa.tensors, self._constants(), self._noise_bias, self._noise_sigma)
+        return noises
+
     def _warm_step_kernel(self) -> None:
         """Compile (or load from numba's cache) the one-period kernel of :meth:`_step_compiled` with
         its arguments' types, on throw-away buffers and with the noise off (no draw is read): nothing
@@ -482,13 +492,15 @@ class Plant:
             pass  # compiled all the same; step() falls back where the kernel refuses a state
 
     def _warm_call(self, period, x, u, mt, noises, k, filtered, n, nx, nV) -> None:
-        period.compiled()._period(
-            self.step_index, x, self.aux.V, self.aux.x_dot, u.copy(), False, u, self.env,
-            np.asarray(self.wind_ned, dtype=float), mt, self._constants(), tuple(z._block for z in noises),
-            np.zeros(k, np.int64), tuple(np.ascontiguousarray(z.bias, dtype=float) for z in noises),
-            tuple(np.ascontiguousarray(z.white_sigma, dtype=float) for z in noises), np.zeros(k, np.int64),
-            filtered, True, np.empty((n, nx)), np.empty((n, nV)), np.empty(6), np.empty(nx), np.empty(nV),
-            np.empty(nV), np.empty((3, 3)), np.empty(3), np.empty(3), np.empty(period.S_WING + filtered.size))
+        kern = period.compiled()
+        if self._noise_list is None:
+            self._step_constants(kern)
+        kern.step_period(
+            self._holder, self.step_index, x, self.aux.V, self.aux.x_dot, u.copy(), False, u, self.env,
+            np.asarray(self.wind_ned, dtype=float), tuple(z._block for z in noises), np.zeros(k, np.int64),
+            np.zeros(k, np.int64), filtered, np.empty((n, nx)), np.empty((n, nV)), np.empty(6), np.empty(nx),
+            np.empty(nV), np.empty(nV), np.empty((3, 3)), np.empty(3), np.empty(3),
+            np.empty(period.S_WING + filtered.size))
 
     def _step_compiled(self, x: np.ndarray, u: np.ndarray) -> bool:
         """Stages 2-6 of :meth:`step` (after the actuators gave ``u``) in one compiled call
@@ -517,9 +529,7 @@ class Plant:
         prev_valid = fresh and self.env is self._aux_env and u_prev.shape == u.shape
         noises = self._noise_list
         if noises is None:
-            noises = self._noise_list = self._noises()
-            self._noise_bias = tuple(np.ascontiguousarray(z.bias, dtype=float) for z in noises)
-            self._noise_sigma = tuple(np.ascontiguousarray(z.white_sigma, dtype=float) for z in noises)
+            noises = self._step_constants(kern)
         gps_due = (self.step_index + 1) % self.gps_every == 0
         rows = np.zeros(len(noises), np.int64)
         on = np.zeros(len(noises), np.int64)
@@ -542,10 +552,9 @@ class Plant:
                                         np.empty(3))
         row = np.empty(period.S_WING + filtered.size)
         try:
-            status = kern._period(self.step_index, x, V_c, xdot_c, u_prev, prev_valid, u, self.env,
-                                  np.asarray(self.wind_ned, dtype=float), mt, pc, draws, rows, self._noise_bias,
-                                  self._noise_sigma, on, filtered, True, traj, V_rows, env_n, xdot, V, Vd, C,
-                                  air_b, f_imu, row)
+            status = kern.step_period(self._holder, self.step_index, x, V_c, xdot_c, u_prev, prev_valid, u, self.env,
+                                      np.asarray(self.wind_ned, dtype=float), draws, rows, on, filtered, traj, V_rows,
+                                      env_n, xdot, V, Vd, C, air_b, f_imu, row)
         except fallback:
             return False
         if status != period.STATUS_DONE:
