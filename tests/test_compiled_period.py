@@ -283,3 +283,18 @@ def test_step_at_a_bound_and_a_refused_state_take_the_per_period_path(fa, tmp_pa
     monkeypatch.setattr(kern, "step_period", refused)
     for _ in range(60):
         _same(ref.step(None), new.step(None))
+
+
+def test_step_path_switched_on_after_the_plant_is_built(fa, tmp_path):
+    """A plant built without the compiled periods, switched on later: the same numbers."""
+    from hale_sitl.runtime.plant import Plant
+
+    ref = Plant(fa, PlantConfig(seed=2), compiled_period=False)
+    new = Plant(fa, PlantConfig(seed=2), compiled_period=False)
+    assert new._holder is None
+    for _ in range(5):
+        _same(ref.step(None), new.step(None))
+    new.compiled_period = True
+    for _ in range(30):
+        _same(ref.step(None), new.step(None))
+    assert new._holder is not None

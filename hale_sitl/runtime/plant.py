@@ -67,6 +67,7 @@ from hale_sitl.sensors.airdata import RHO0_KG_M3
 from hale_sitl.sensors.models import SensorConfig, SensorSuite, quaternion_from_euler
 from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth
 
+from . import period as _period
 from .actuators import ActuatorModel
 from .recorder import N_DERIVED, TruthRecorder
 
@@ -260,7 +261,7 @@ class Plant:
         self.compiled_period = compiled if compiled_period is None else bool(compiled_period)
         self._period_constants = None  # built on the first compiled run
         self._noise_list = None  # step()'s compiled path: the noise sources, their bias, sigma, the kernel's holder
-        self._holder = None
+        self._holder = self._step_kernel = None
         self._aux_env = None  # the env and inputs of self.aux's x_dot (step()'s compiled path)
         self._aux_u = np.zeros(0)
         self.counters = PlantCounters()
@@ -472,6 +473,11 @@ class Plant:
         self._noise_bias = tuple(np.ascontiguousarray(z.bias, dtype=float) for z in noises)
         self._noise_sigma = tuple(np.ascontiguousarray(z.white_sigma, dtype=float) for z in noises)
         self._holder = kern.make_holder(self.fa.tensors, self._constants(), self._noise_bias, self._noise_sigma)
+        self._step_kernel = kern
+        L = self.layout
+        self._step_slices = (L.V_v, L.V_omega, L.V_s_r, L.V_s_l, L.V_eta_r, L.V_eta_l, L.R, L.theta, L.q_r, L.q_l,
+                             L.xi_r, L.xi_l, L.n_velocity)
+        self._step_rows, self._step_on = np.zeros(len(noises), np.int64), np.zeros(len(noises), np.int64)
         return noises
 
     def _warm_step_kernel(self) -> None:
@@ -511,10 +517,13 @@ class Plant:
         numbers are taken here from the kernel's auxiliary record by the per-period path's own
         expressions).  Returns False, having changed nothing, when the period is not done there
         (a screen at a bound, a refused state): :meth:`step` then runs its per-period path."""
-        from . import period
-
-        pc, kern, mt = self._constants(), period.compiled(), self.fa.tensors
-        L, n, s = self.layout, self.config.substeps, self.sensors
+        period = _period
+        if self._noise_list is None:
+            self._step_constants(period.compiled())
+        kern, mt, noises = self._step_kernel, self.fa.tensors, self._noise_list
+        n, s = self.config.substeps, self.sensors
+        (sl_v, sl_w, sl_s_r, sl_s_l, sl_eta_r, sl_eta_l, sl_R, sl_theta, sl_q_r, sl_q_l, sl_xi_r, sl_xi_l,
+         nV) = self._step_slices
         aux = self.aux
         fresh = aux.x is x  # the auxiliary record is this state's (not after run()'s compiled periods)
         fallback = (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError)
@@ -527,14 +536,11 @@ class Plant:
                 return False
             xdot_c, u_prev = V_c, u  # unused (prev_valid False)
         prev_valid = fresh and self.env is self._aux_env and u_prev.shape == u.shape
-        noises = self._noise_list
-        if noises is None:
-            noises = self._step_constants(kern)
         gps_due = (self.step_index + 1) % self.gps_every == 0
-        rows = np.zeros(len(noises), np.int64)
-        on = np.zeros(len(noises), np.int64)
+        rows, on = self._step_rows, self._step_on  # read by the kernel during the call only
         used = []
         for i, z in enumerate(noises):  # each sensor's next white draw, as its own _draw() would give it
+            on[i] = 0
             if z.enabled:
                 on[i] = 1
                 if gps_due or (i != period.I_GPS_POS and i != period.I_GPS_VEL):
@@ -546,7 +552,7 @@ class Plant:
         draws = tuple(z._block for z in noises)
         wing = s.wing_sensors
         filtered = wing.filtered if wing.filtered is not None and wing.filtered.size else np.zeros(0)
-        nx, nV = x.size, L.n_velocity
+        nx = x.size
         traj, V_rows, env_n = np.empty((n, nx)), np.empty((n, nV)), np.empty(6)
         xdot, V, Vd, C, air_b, f_imu = (np.empty(nx), np.empty(nV), np.empty(nV), np.empty((3, 3)), np.empty(3),
                                         np.empty(3))
@@ -584,7 +590,7 @@ class Plant:
         self._wind_origin = self.wind_ned
         self.aux = Auxiliary(t, x, V, xdot, Vd, C, air_b, self._wind_origin, air, dict(zip(TIP_NAMES, tips)))
         # the PlantOutput of _measure, from the kernel's row and auxiliary record
-        v, w = V[L.V_v], V[L.V_omega]
+        v, w = V[sl_v], V[sl_w]
         a = air_b
         tas = math.sqrt(a.dot(a))  # = numpy.linalg.norm(a), to the bit
         q_dyn = 0.5 * air.density_kg_m3 * tas * tas
@@ -614,8 +620,8 @@ class Plant:
             gps = GpsSample(time_s=t, lat_deg=lat, lon_deg=lon, alt_m=galt, vel_ned_m_s=noisy(period.I_GPS_VEL, vel_ned),
                             eph_m=float(np.hypot(*white[:2])) if s.noise_enabled else 0.1,
                             epv_m=float(white[2]) * 2 if s.noise_enabled else 0.1)
-        R = np.asarray(x[L.R], float)
-        eul = np.asarray(x[L.theta], float)
+        R = np.asarray(x[sl_R], float)
+        eul = np.asarray(x[sl_theta], float)
         lat, lon, talt = self.origin.to_geodetic(*R)
         truth = StateTruth(time_s=t, lat_deg=lat, lon_deg=lon, alt_m=talt, vel_ned_m_s=vel_ned,
                            quat_wxyz=quaternion_from_euler(*eul), omega_b_rad_s=np.array(w, copy=True),
@@ -623,15 +629,15 @@ class Plant:
                            airspeed_indicated_m_s=tas * math.sqrt(air.density_kg_m3 / RHO0_KG_M3),
                            euler_rad=np.array(eul, copy=True))
         g_b = C @ np.array([0.0, 0.0, self.g])
-        motion = [Vd[L.V_v].tolist(), w.tolist(), v.tolist(), Vd[L.V_omega].tolist(), g_b.tolist()]
+        motion = [Vd[sl_v].tolist(), w.tolist(), v.tolist(), Vd[sl_w].tolist(), g_b.tolist()]
         xc, Vc = np.array(x, dtype=float), np.array(V, dtype=float)
-        q_r, q_l = xc[L.q_r], xc[L.q_l]
-        true = np.array([s._tip_specific_force_z(None, "r", q_r, Vc[L.V_s_r], Vd[L.V_s_r], motion),
-                         s._tip_specific_force_z(None, "l", q_l, Vc[L.V_s_l], Vd[L.V_s_l], motion),
+        q_r, q_l = xc[sl_q_r], xc[sl_q_l]
+        true = np.array([s._tip_specific_force_z(None, "r", q_r, Vc[sl_s_r], Vd[sl_s_r], motion),
+                         s._tip_specific_force_z(None, "l", q_l, Vc[sl_s_l], Vd[sl_s_l], motion),
                          s.EI_root * float(s.U2_root @ q_r), s.EI_root * float(s.U2_root @ q_l)])
         meas = noisy(period.I_WING, true).tolist()
-        elastic = ElasticSample(time_s=t, q_r=q_r, q_l=q_l, xi_r=xc[L.xi_r], xi_l=xc[L.xi_l], s_r=Vc[L.V_s_r],
-                                s_l=Vc[L.V_s_l], eta_r=Vc[L.V_eta_r], eta_l=Vc[L.V_eta_l],
+        elastic = ElasticSample(time_s=t, q_r=q_r, q_l=q_l, xi_r=xc[sl_xi_r], xi_l=xc[sl_xi_l], s_r=Vc[sl_s_r],
+                                s_l=Vc[sl_s_l], eta_r=Vc[sl_eta_r], eta_l=Vc[sl_eta_l],
                                 tip_accel_z_r_m_s2=meas[0], tip_accel_z_l_m_s2=meas[1],
                                 root_bending_moment_r_nm=meas[2], root_bending_moment_l_nm=meas[3], **self.aux.tips)
         self.output = PlantOutput(time_s=t, step=self.step_index, imu=imu, gps=gps, truth=truth, elastic=elastic,
