@@ -25,6 +25,11 @@ steps of ``h``; JSBSim's run order, each stage handing the next a record):
 one compiled call (:mod:`hale_sitl.runtime.period`), with the same numbers: the same truth log
 bit for bit and the same sensor streams (tests/test_compiled_period.py against one
 :meth:`Plant.step` per period, tests/test_speed_bit_identity.py against main's code).
+:meth:`Plant.step` itself (the lockstep and real-time path) does stages 2-6 in one call of the
+same one-period kernel (``period.step_period``) when there is no disturbance, and builds its
+:class:`PlantOutput` from the kernel's sensor row and auxiliary record with the per-period path's
+own expressions where numpy's small products sum differently: the same outputs and truth log
+bit for bit (``compiled_period=False``: the per-period path, one compiled call per stage).
 
 Physics rate.  The fastest modes of the linearised complete model at the
 default trim are the second bending/torsion pairs: 129 rad/s (damping ratio
