@@ -298,3 +298,16 @@ def test_step_path_switched_on_after_the_plant_is_built(fa, tmp_path):
     for _ in range(30):
         _same(ref.step(None), new.step(None))
     assert new._holder is not None
+
+
+def test_step_after_the_state_is_changed_in_place(fa, tmp_path):
+    """A state changed in place between steps (the auxiliary record's x is the same object): the
+    compiled step does not reuse the old record's velocities or x_dot."""
+    ref, new = _pair(fa, tmp_path, log=False)
+    L = fa.layout
+    for p in (ref, new):
+        p.step(None)
+    for p in (ref, new):
+        p.x[L.p_v] *= 1.01  # in place
+    for _ in range(20):
+        _same(ref.step(None), new.step(None))

@@ -268,7 +268,7 @@ class Plant:
         self._noise_list = None  # step()'s compiled path: the noise sources, their bias, sigma, the kernel's holder
         self._holder = self._step_kernel = None
         self._aux_env = None  # the env and inputs of self.aux's x_dot (step()'s compiled path)
-        self._aux_u = np.zeros(0)
+        self._aux_u, self._aux_xb = np.zeros(0), b""
         self.counters = PlantCounters()
         self._diverged_in_kernel = ""
         self.dt = 1.0 / config.sensor_rate_hz
@@ -530,7 +530,8 @@ class Plant:
         (sl_v, sl_w, sl_s_r, sl_s_l, sl_eta_r, sl_eta_l, sl_R, sl_theta, sl_q_r, sl_q_l, sl_xi_r, sl_xi_l,
          nV) = self._step_slices
         aux = self.aux
-        fresh = aux.x is x  # the auxiliary record is this state's (not after run()'s compiled periods)
+        # the auxiliary record is this state's: not after run()'s compiled periods, nor after x was changed in place
+        fresh = aux.x is x and x.tobytes() == self._aux_xb
         fallback = (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError)
         if fresh:
             V_c, xdot_c, u_prev = aux.V, aux.x_dot, self._aux_u
@@ -591,7 +592,7 @@ class Plant:
         tips = (x @ self._tip_map).tolist()
         air = self.air = self.isa(alt)
         self.env = self._aux_env = env_n
-        self._aux_u = u.copy()
+        self._aux_u, self._aux_xb = u.copy(), x.tobytes()
         self._wind_origin = self.wind_ned
         self.aux = Auxiliary(t, x, V, xdot, Vd, C, air_b, self._wind_origin, air, dict(zip(TIP_NAMES, tips)))
         # the PlantOutput of _measure, from the kernel's row and auxiliary record
@@ -813,7 +814,8 @@ class Plant:
         except (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError) as e:
             raise DivergenceError(self.time_s, "state", f"has a singular mass matrix ({type(e).__name__}: {e})")
         self.counters.rhs_calls += 1
-        self._aux_env, self._aux_u = self.env, self.actuators.u.copy()  # x_dot's inputs (step()'s compiled path)
+        # x_dot's state and inputs (step()'s compiled path)
+        self._aux_env, self._aux_u, self._aux_xb = self.env, self.actuators.u.copy(), x.tobytes()
         return Auxiliary(self.time_s, x, V, xdot, V_dot, C, air_b, self._wind_origin, self.air, dict(zip(TIP_NAMES, tips)))
 
     def _check_air(self, aux: Auxiliary) -> None:
