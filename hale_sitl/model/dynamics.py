@@ -599,15 +599,21 @@ def _mass_rate_times_velocity(qb, V, mt):
     m = 3 * nV
     sb = V[mt.V_s:mt.V_s + nq]
     zero = 0.0 * (np.sum(qb) + V[0])  # complex when q or V is
+    # dR_j = Rq1_j + q_k Rq2_jk (k in order), then dR/dt = s_j dR_j (j in order, from zero): each
+    # entry's sums as one entry at a time would make them, the loops over the entries innermost
+    dR = np.full((nq, m), zero)
+    for j in range(nq):
+        for i in range(m):
+            dR[j, i] = mt.Rq1[j, i]
+        for k in range(nq):
+            qk, row = qb[k], j * nq + k
+            for i in range(m):
+                dR[j, i] += qk * mt.Rq2[row, i]
     dRdt = np.full(m, zero)
-    for i in range(m):
-        acc = zero
-        for j in range(nq):
-            c = mt.Rq1[j, i]
-            for k in range(nq):
-                c += qb[k] * mt.Rq2[j * nq + k, i]
-            acc += sb[j] * c
-        dRdt[i] = acc
+    for j in range(nq):
+        sj = sb[j]
+        for i in range(m):
+            dRdt[i] += sj * dR[j, i]
     out = np.full(nV, zero)
     for c in range(nV):  # the omega columns: dRdt^T omega
         out[c] = dRdt[c] * V[w0] + dRdt[nV + c] * V[w0 + 1] + dRdt[2 * nV + c] * V[w0 + 2]
