@@ -55,14 +55,17 @@ ENV_POINT_WIND = 6
 
 def euler_dcm(phi, theta, psi):
     """C: NED -> body for 3-2-1 Euler angles (vector_b = C vector_ned)."""
-    cf, sf = np.cos(phi), np.sin(phi)
-    ct, st = np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
-    return np.array([
-        [ct * cp, ct * sp, -st],
-        [sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct],
-        [cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct],
-    ])
+    return _dcm(np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi))
+
+
+def _dcm(cf, sf, ct, st, cp, sp):
+    """:func:`euler_dcm` from the cosines and sines of the angles, filled in place (compiled, a
+    nested-list ``np.array`` costs more than the trigonometry)."""
+    C = np.empty((3, 3), type(cf * ct * cp))  # complex when any angle is
+    C[0, 0], C[0, 1], C[0, 2] = ct * cp, ct * sp, -st
+    C[1, 0], C[1, 1], C[1, 2] = sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct
+    C[2, 0], C[2, 1], C[2, 2] = cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct
+    return C
 
 
 def _cross(a, b):
@@ -157,7 +160,8 @@ def mass_matrix(qb, mt):
     """M(q) of Eq. (7) from its exact quadratic expansion in the bending coordinates."""
     R = _omega_rows(qb, mt)
     w0 = mt.V_w
-    M = mt.M0 + 0.0 * qb[0] if mt.nb2 else mt.M0 * 1.0  # a copy, complex when q is
+    M = np.empty((mt.nV, mt.nV), R.dtype)  # complex when q is (R's dtype is q's, also without q)
+    M[:, :] = mt.M0
     for r in range(3):
         for c in range(mt.nV):
             M[w0 + r, c] = R[r, c]
@@ -218,7 +222,7 @@ def mass_solve(factor, b, mt):
     nV, w0 = mt.nV, mt.V_w
     ic, Lc, dci = mt.i_c, mt.Lc, mt.dc_inv
     nc = ic.shape[0]
-    buf = np.empty(nc + 3 + nV, b.dtype)  # z, V_omega, V: one array
+    buf = np.full(nc + 3 + nV, 0.0 * (b[0] + ds[0]))  # z, V_omega, V: one array, complex when b or M(q) is
     z, vw, V = buf[0:nc], buf[nc:nc + 3], buf[nc + 3:]
     for i in range(nc):  # z = Lc^-1 b_c
         acc = b[ic[i]]
@@ -259,25 +263,59 @@ def kinetic_gradient(qb, V, mt):
     """
     nq, nV, w0 = mt.nb2, mt.nV, mt.V_w
     m = 3 * nV
-    W = np.empty(m, V.dtype)
+    zero = 0.0 * (np.sum(qb) + V[0])  # complex when q or V is
+    W = np.full(m, zero)
     for r in range(3):
         wr = V[w0 + r]
         for c in range(nV):
             W[r * nV + c] = wr * V[c] * (0.5 if w0 <= c < w0 + 3 else 1.0)
-    T = np.empty((nq, nq), V.dtype)  # T_jk = Rq2_jk . W, symmetric
+    # T_jk = Rq2_jk . W (symmetric: j <= k), Rq1_j . W: every sum from 0 W_0 over i in order, four
+    # sums side by side in one pass over i (independent chains overlap)
+    T = np.full((nq, nq), zero)
+    g = np.full(nq, zero)
+    n_sums = nq * (nq + 1) // 2 + nq
+    rows = np.empty(n_sums, np.int64)  # sum s: Rq2 row (s < nq (nq + 1) / 2) or Rq1 row
+    s = 0
     for j in range(nq):
         for k in range(j, nq):
-            acc = 0.0 * W[0]
-            row = j * nq + k
-            for i in range(m):
-                acc += mt.Rq2[row, i] * W[i]
-            T[j, k] = acc
-            T[k, j] = acc
-    g = np.empty(nq, V.dtype)
+            rows[s] = j * nq + k
+            s += 1
     for j in range(nq):
-        acc = 0.0 * W[0]
+        rows[s] = j
+        s += 1
+    n2 = nq * (nq + 1) // 2
+    out = np.full(n_sums, zero)
+    for s0 in range(0, n_sums, 4):
+        a0 = a1 = a2 = a3 = 0.0 * W[0]
+        A0 = mt.Rq2 if s0 < n2 else mt.Rq1
+        A1 = mt.Rq2 if s0 + 1 < n2 else mt.Rq1
+        A2 = mt.Rq2 if s0 + 2 < n2 else mt.Rq1
+        A3 = mt.Rq2 if s0 + 3 < n2 else mt.Rq1
+        r0 = rows[s0]
+        r1 = rows[min(s0 + 1, n_sums - 1)]
+        r2 = rows[min(s0 + 2, n_sums - 1)]
+        r3 = rows[min(s0 + 3, n_sums - 1)]
         for i in range(m):
-            acc += mt.Rq1[j, i] * W[i]
+            wi = W[i]
+            a0 += A0[r0, i] * wi
+            a1 += A1[r1, i] * wi
+            a2 += A2[r2, i] * wi
+            a3 += A3[r3, i] * wi
+        out[s0] = a0
+        if s0 + 1 < n_sums:
+            out[s0 + 1] = a1
+        if s0 + 2 < n_sums:
+            out[s0 + 2] = a2
+        if s0 + 3 < n_sums:
+            out[s0 + 3] = a3
+    s = 0
+    for j in range(nq):
+        for k in range(j, nq):
+            T[j, k] = out[s]
+            T[k, j] = out[s]
+            s += 1
+    for j in range(nq):
+        acc = out[n2 + j]
         for k in range(nq):
             acc += qb[k] * T[j, k]
         g[j] = acc
@@ -309,7 +347,7 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     # one array for the results F, M, Q, Theta (zeros) and the per-strip intermediates of the
     # passes (deformed z of the point, forward and normal inflow components, |v_bar|^2, the angle
     # of attack): one allocation
-    base = np.zeros(6 + nq + nt + 5 * ns) + zero
+    base = np.full(6 + nq + nt + 5 * ns, zero)
     F, M, Q, Th = base[0:3], base[3:6], base[6:6 + nq], base[6 + nq:6 + nq + nt]
     o = 6 + nq + nt
     w_rz, w_b, w_an = base[o:o + ns], base[o + ns:o + 2 * ns], base[o + 2 * ns:o + 3 * ns]
@@ -458,7 +496,8 @@ def _xdot(x, V, u, env, mt):
     v_b, omega_b = V[vv:vv + 3], V[vw:vw + 3]
     sb, eta = V[vs:vs + nb2], V[ve:ve + nt2]
     phi, theta, psi = x[it], x[it + 1], x[it + 2]
-    C = euler_dcm(phi, theta, psi)
+    sf, cf, ct = np.sin(phi), np.cos(phi), np.cos(theta)  # once, for C and theta_dot
+    C = _dcm(cf, sf, ct, np.sin(theta), np.cos(psi), np.sin(psi))
     F, M, Q, Th = _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt)
     g = kinetic_gradient(qb, V, mt)
     out = np.empty(x.shape[0], F.dtype)  # complex when any argument is (the loads are)
@@ -466,10 +505,9 @@ def _xdot(x, V, u, env, mt):
     w0, w1, w2 = omega_b[0], omega_b[1], omega_b[2]
     for i in range(3):  # R_dot = C^T v
         out[mt.i_R + i] = C[0, i] * v0 + C[1, i] * v1 + C[2, i] * v2
-    sf, cf = np.sin(phi), np.cos(phi)  # theta_dot = E^-1 omega
-    out[it] = w0 + (w1 * sf + w2 * cf) * np.tan(theta)
+    out[it] = w0 + (w1 * sf + w2 * cf) * np.tan(theta)  # theta_dot = E^-1 omega
     out[it + 1] = w1 * cf - w2 * sf
-    out[it + 2] = (w1 * sf + w2 * cf) / np.cos(theta)
+    out[it + 2] = (w1 * sf + w2 * cf) / ct
     for i in range(nb2):  # q_dot = s, xi_dot = eta
         out[iq + i] = sb[i]
     for i in range(nt2):
@@ -560,16 +598,23 @@ def _mass_rate_times_velocity(qb, V, mt):
     nq, nV, w0 = mt.nb2, mt.nV, mt.V_w
     m = 3 * nV
     sb = V[mt.V_s:mt.V_s + nq]
-    dRdt = np.empty(m, V.dtype)
-    for i in range(m):
-        acc = 0.0 * V[0]
-        for j in range(nq):
-            c = mt.Rq1[j, i]
-            for k in range(nq):
-                c += qb[k] * mt.Rq2[j * nq + k, i]
-            acc += sb[j] * c
-        dRdt[i] = acc
-    out = np.empty(nV, V.dtype)
+    zero = 0.0 * (np.sum(qb) + V[0])  # complex when q or V is
+    # dR_j = Rq1_j + q_k Rq2_jk (k in order), then dR/dt = s_j dR_j (j in order, from zero): each
+    # entry's sums as one entry at a time would make them, the loops over the entries innermost
+    dR = np.full((nq, m), zero)
+    for j in range(nq):
+        for i in range(m):
+            dR[j, i] = mt.Rq1[j, i]
+        for k in range(nq):
+            qk, row = qb[k], j * nq + k
+            for i in range(m):
+                dR[j, i] += qk * mt.Rq2[row, i]
+    dRdt = np.full(m, zero)
+    for j in range(nq):
+        sj = sb[j]
+        for i in range(m):
+            dRdt[i] += sj * dR[j, i]
+    out = np.full(nV, zero)
     for c in range(nV):  # the omega columns: dRdt^T omega
         out[c] = dRdt[c] * V[w0] + dRdt[nV + c] * V[w0 + 1] + dRdt[2 * nV + c] * V[w0 + 2]
     for r in range(3):  # the omega rows, block (omega, omega) once
@@ -710,7 +755,7 @@ as one: it holds only compiled functions (no state, nothing a caller can change 
 see: the functions take every input as an argument), it is set once and never replaced, and
 building it twice would only compile twice.  It is a memo so that every caller shares numba's
 in-memory dispatchers instead of each loading the on-disk cache again (~0.5 s)."""
-_KERNEL_FUNCTIONS = ("euler_dcm", "_cross", "_matvec", "_row_dot", "_solve_spd", "_omega_rows_flat", "_omega_rows",
+_KERNEL_FUNCTIONS = ("euler_dcm", "_dcm", "_cross", "_matvec", "_row_dot", "_solve_spd", "_omega_rows_flat", "_omega_rows",
                      "_omega_rows_gradient", "mass_matrix", "mass_factor", "mass_solve", "kinetic_gradient", "_loads",
                      "euler_rates", "generalized_forces", "_xdot", "rhs", "velocities", "rhs_quasi_rigid",
                      "rhs_restrained", "_mass_rate_times_velocity", "accelerations", "rk4_trajectory", "rk4_steps", "motion",
