@@ -151,7 +151,7 @@ def add_subcommands(subparsers) -> argparse.ArgumentParser:
 
 
 ALTITUDE_RANGE_M = (-4000.0, 79000.0)
-"""``--altitude`` inside the standard atmosphere (ambiance covers -5 km .. 81 km)."""
+"""``--altitude`` inside the standard atmosphere (the ICAO table covers -5 km .. 80 km)."""
 MAX_MACH = 0.9
 """The strip aerodynamics are incompressible: the model's Mach limit."""
 

@@ -1,7 +1,11 @@
-"""The environment the equations of motion see: the 1976 standard atmosphere (the ``ambiance``
-package), gravity, and the ``env`` array of :mod:`hale_sitl.model.dynamics`.
+"""The environment the equations of motion see: the ICAO standard atmosphere (1993, Doc 7488,
+identical to the 1976 US standard atmosphere up to 32 km), gravity, and the ``env`` array of
+:mod:`hale_sitl.model.dynamics`.
 
-* :func:`air_data` -- one ``ambiance`` evaluation (about 0.4 ms: for set-up, analyses, checks);
+* :func:`isa` -- the standard atmosphere in closed form, layer by layer (T, p, rho, a, mu), for
+  scalars or arrays of geometric altitude; the ``ambiance`` package (which imports
+  ``scipy.optimize``, ~0.5 s, at import) is the independent reference in tests/test_sensors.py;
+* :func:`air_data` -- one evaluation (for set-up, analyses, checks);
 * :class:`IsaTable` / :func:`isa_table` -- the same atmosphere tabulated on a 5 m grid and
   interpolated linearly, for use inside the loop: density and pressure vary as exp(-h/H) with
   H >= 6 km, so the interpolation error is at most (5 m / H)^2 / 8 ~ 1e-7 relative;
@@ -19,10 +23,55 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from ambiance import Atmosphere
 
 from hale_sitl import STANDARD_GRAVITY
-MAX_ALTITUDE_M = 80_000.0  # ambiance's upper limit (it covers -5 km .. 81 km)
+
+MIN_ALTITUDE_M = -5000.0
+MAX_ALTITUDE_M = 80_000.0  # the ICAO table ends at 80 km geopotential (~81 km geometric)
+
+# ICAO Doc 7488 (1993), Table D: the constants and, per layer, geopotential base height H_b [m],
+# base temperature T_b [K], lapse rate beta [K/m] and the tabulated base pressure p_b [Pa]
+G0_M_S2 = 9.80665
+R_AIR_J_KG_K = 287.05287
+KAPPA = 1.4
+SUTHERLAND_BETA_S = 1.458e-6  # [kg/(m s K^0.5)]
+SUTHERLAND_S_K = 110.4
+EARTH_RADIUS_M = 6_356_766.0  # nominal radius for geopotential height
+LAYER_H_B_M = (-5.0e3, 0.0, 11.0e3, 20.0e3, 32.0e3, 47.0e3, 51.0e3, 71.0e3)
+LAYER_T_B_K = (320.65, 288.15, 216.65, 216.65, 228.65, 270.65, 270.65, 214.65)
+LAYER_BETA_K_M = (-6.5e-3, -6.5e-3, 0.0, 1.0e-3, 2.8e-3, 0.0, -2.8e-3, -2.0e-3)
+LAYER_P_B_PA = (1.77687e5, 1.01325e5, 2.26320e4, 5.47487e3, 8.68014e2, 1.10906e2, 6.69384e1, 3.95639e0)
+_H_B, _T_B = np.array(LAYER_H_B_M), np.array(LAYER_T_B_K)
+_BETA, _P_B = np.array(LAYER_BETA_K_M), np.array(LAYER_P_B_PA)
+
+
+def isa(altitude_m):
+    """The ICAO standard atmosphere at geometric altitude ``altitude_m`` [m] (scalar or array).
+
+    Returns ``(T [K], p [Pa], rho [kg/m^3], a [m/s], mu [Pa s])``, each a float array of the
+    shape of ``altitude_m``.  Geopotential height H = r h / (r + h); in the layer of H
+    (below -5 km the first, above 71 km the last, extended), T = T_b + beta (H - H_b) and the
+    hydrostatic equation with the ideal gas gives p = p_b exp(-g0 (H - H_b) / (R T)) for
+    beta = 0 and p = p_b (1 + beta (H - H_b) / T_b)^(-g0 / (beta R)) otherwise; rho = p / (R T),
+    a = sqrt(kappa R T), mu = beta_s T^1.5 / (T + S) (Sutherland).  The operations are those of
+    ``ambiance`` in the same order (its numbers, bit for bit, in the tests).
+    """
+    h0 = np.asarray(altitude_m, dtype=float)
+    h = h0.reshape(-1)  # 1-d: numpy's 0-d power can differ from the array loop in the last bit
+    H = EARTH_RADIUS_M * h / (EARTH_RADIUS_M + h)
+    i = np.clip(np.searchsorted(_H_B, H, side="right") - 1, 0, _H_B.size - 1)
+    H_b, T_b, beta, p_b = _H_B[i], _T_B[i], _BETA[i], _P_B[i]
+    dH = H - H_b
+    T = T_b + beta * dH
+    flat = beta == 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = np.where(flat, p_b * np.exp((-G0_M_S2 / (R_AIR_J_KG_K * T)) * dH),
+                     p_b * (1 + (beta / T_b) * dH) ** (np.divide(1, beta, out=np.zeros_like(beta), where=~flat)
+                                                       * (-G0_M_S2 / R_AIR_J_KG_K)))
+    rho = p / (R_AIR_J_KG_K * T)
+    a = np.sqrt(KAPPA * R_AIR_J_KG_K * T)
+    mu = SUTHERLAND_BETA_S * T**1.5 / (T + SUTHERLAND_S_K)
+    return tuple(v.reshape(h0.shape) for v in (T, p, rho, a, mu))
 
 
 @dataclass(frozen=True)
@@ -37,12 +86,11 @@ class Air:
 
 
 def air_data(altitude_m: float) -> Air:
-    """ISA air data at geometric altitude ``altitude_m`` [m] (one ``ambiance`` call)."""
-    if not (-5000.0 <= altitude_m <= MAX_ALTITUDE_M):
+    """ISA air data at geometric altitude ``altitude_m`` [m] (one :func:`isa` evaluation, ~20 us)."""
+    if not (MIN_ALTITUDE_M <= altitude_m <= MAX_ALTITUDE_M):
         raise ValueError(f"altitude {altitude_m} m is outside the standard atmosphere (-5 km .. 80 km)")
-    a = Atmosphere(float(altitude_m))
-    return Air(float(altitude_m), float(a.density[0]), float(a.speed_of_sound[0]),
-               float(a.pressure[0]), float(a.temperature[0]))
+    T, p, rho, a, _ = isa(float(altitude_m))
+    return Air(float(altitude_m), float(rho), float(a), float(p), float(T))
 
 
 class IsaTable:
@@ -50,11 +98,7 @@ class IsaTable:
 
     def __init__(self, lo_m: float = -4000.0, hi_m: float = 79000.0, step_m: float = 5.0) -> None:
         self.h = np.arange(lo_m, hi_m + step_m / 2, step_m)
-        atm = Atmosphere(self.h)
-        self.rho = np.asarray(atm.density, float)
-        self.a = np.asarray(atm.speed_of_sound, float)
-        self.p = np.asarray(atm.pressure, float)
-        self.T = np.asarray(atm.temperature, float)
+        self.T, self.p, self.rho, self.a, _ = isa(self.h)
         self._p_rev = self.p[::-1].copy()
         self._h_rev = self.h[::-1].copy()
         self._lo, self._step = float(lo_m), float(step_m)
