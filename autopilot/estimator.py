@@ -191,14 +191,14 @@ class Estimator:
         z[self.z_index] += e[:self.n_model]
         v_air_b = z[self.i_uvw]
         self.airspeed_m_s = float(math.sqrt(v_air_b @ v_air_b))
-        C = nav._C  # read only here (nav.C_nb is its copy)
+        C, v_ned, _ = nav.shared_kinematics()  # read only here (nav.C_nb, vel_ned_m_s are copies)
         if self.gps_ok:
             a = min(1.0, self.schedule.estimator.dt_s / WIND_TAU_S) if self._n > 1 else 1.0
-            self.wind_ned_m_s += a * ((nav._v - C @ v_air_b) - self.wind_ned_m_s)
+            self.wind_ned_m_s += a * ((v_ned - C @ v_air_b) - self.wind_ned_m_s)
         else:  # dead reckoning: air velocity + the wind held
             nav.fuse_air_velocity(C @ v_air_b + self.wind_ned_m_s)
             euler = nav.euler_rad  # the fusion moved the attitude
-        pos = nav._p.tolist()
+        pos = nav.shared_kinematics()[2].tolist()  # after the fusion
         z[self._i_pos_att] = (*pos, *euler)
         self.z = z
         return Measurement(time_s=t, z=z, airspeed_m_s=self.airspeed_m_s, alt_m=nav.alt_m,

@@ -15,12 +15,9 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import numpy as np
-
 from pymavlink.dialects.v20 import common as M
 
 from hale_sitl.mavlink import channels, codec, elastic, fastcodec, wingsens
-from hale_sitl.mavlink.framing import FrameParser
 from hale_sitl.mavlink.streams import StreamScheduler
 from hale_sitl.mavlink.transport import open_link
 
@@ -47,33 +44,6 @@ def actuator_values(controls) -> list[float]:
         out.append(v if v < 1.0 else 1.0)
     out.extend([0.0] * (channels.N_CONTROLS - len(out)))
     return out
-
-
-_SIGNED = M.MAVLINK_IFLAG_SIGNED
-
-
-class HotFrameParser(FrameParser):
-    """The HIL link's frame parser with a short path for the frames of every period.
-
-    A well-formed MAVLink 2 frame of a hot message type (HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION,
-    DEBUG_FLOAT_ARRAY; :data:`hale_sitl.mavlink.fastcodec.HOT_MESSAGES`) whose CRC checks is decoded
-    into a :class:`~hale_sitl.mavlink.fastcodec.LightMessage` (the field values pymavlink's decode
-    gives, without its message object); every other frame, and any frame the short path does not
-    accept as it is (bad CRC, unknown flags, short), goes to :class:`FrameParser`'s own checks, so
-    what is counted and dropped is unchanged."""
-
-    def _check_and_decode(self, frame: bytes):
-        if len(frame) >= 12 and frame[0] == 0xFD:
-            flags = frame[2]
-            extra = fastcodec.crc_extra(frame[7] | (frame[8] << 8) | (frame[9] << 16))
-            if extra is not None and not flags & ~_SIGNED:
-                crc_at = len(frame) - (13 if flags & _SIGNED else 0) - 2
-                if crc_at >= 10 and fastcodec.crc_x25(frame[1:crc_at] + bytes((extra,))) == \
-                        (frame[crc_at] | (frame[crc_at + 1] << 8)):
-                    msg = fastcodec.decode_frame_light(frame)
-                    if msg is not None:
-                        return msg, ""
-        return super()._check_and_decode(frame)
 
 
 @dataclass
@@ -108,10 +78,9 @@ class HilClient:
 
     def __init__(self, url: str, *, tlog=None, system_id: int = 1, component_id: int = 1,
                  state_rate_hz: float | None = None, elastic_rate_hz: float | None = None) -> None:
-        self.transport = open_link(url, system_id=system_id, component_id=component_id, tlog=tlog)
-        if type(getattr(self.transport, "_parser", None)) is FrameParser:
-            # the UDP link's one parser (hale_sitl.mavlink.transport): the hot messages by the short path
-            self.transport._parser = HotFrameParser(self.transport.counters)
+        # the period's messages as light records (hale_sitl.mavlink.framing.FrameParser, light=True)
+        self.transport = open_link(url, system_id=system_id, component_id=component_id, tlog=tlog,
+                                   light_messages=True)
         self._heartbeat = StreamScheduler({M.MAVLINK_MSG_ID_HEARTBEAT: 1.0})
         self.requests = {}
         if state_rate_hz:
@@ -182,9 +151,7 @@ class HilClient:
                         continue
                     self._wing = (msg.time_usec, lay, values)
                     continue
-                sample = self._elastic_one_chunk(msg)
-                if sample is None:
-                    sample = self._decoder.feed(msg)
+                sample = self._decoder.feed(msg)
                 if sample is not None:
                     self.elastic = sample
             elif kind == "HIL_GPS":
@@ -213,22 +180,6 @@ class HilClient:
             elif kind == "HEARTBEAT":
                 self.plant_heartbeats += 1
         return frames
-
-    def _elastic_one_chunk(self, msg):
-        """The ElasticSample of an ELASTIC message that holds a whole sample (the usual layout, 58
-        floats or fewer), as ``ElasticDecoder.feed`` would give it, without its chunk bookkeeping;
-        None for anything else (a chunk of a longer sample, another name, chunks pending), which
-        then goes to the decoder."""
-        if msg.array_id != 0 or self._decoder._chunks:
-            return None
-        name = msg.name.decode("ascii", "replace") if isinstance(msg.name, bytes) else msg.name
-        if name.rstrip("\x00") != elastic.ELASTIC_NAME:
-            return None
-        data = msg.data
-        if len(elastic.ELASTIC_HEADER) + 4 * (int(round(data[0])) + int(round(data[1]))) > elastic.FLOATS_PER_MESSAGE:
-            return None
-        self._decoder._time_usec = msg.time_usec  # as feed leaves it
-        return elastic.unpack_elastic(np.array(data, dtype=float), msg.time_usec * 1e-6)
 
     def send_controls(self, time_usec: int, controls, *, armed: bool = True) -> None:
         """HIL_ACTUATOR_CONTROLS answering the HIL_SENSOR of ``time_usec`` (lockstep flag)."""

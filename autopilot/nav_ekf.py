@@ -446,6 +446,12 @@ class NavEKF:
         return {"vel": ratio, "rejected": False}
 
     # ------------------------------------------------------------- read-outs
+    def shared_kinematics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(C_nb, vel_ned_m_s, pos_ned_m)`` as the filter holds them, without the copies the
+        read-outs below make: read only.  Every update replaces these arrays and never changes
+        them in place, so they keep the values of the moment they were taken."""
+        return self._C, self._v, self._p
+
     @property
     def C_nb(self) -> np.ndarray:
         """Rotation body -> NED."""

@@ -132,6 +132,7 @@ def live(args) -> dict:
             ap.step = timed_step
             prof = cProfile.Profile(time.process_time) if args.profile else None  # CPU, not the waits
             warm = int(args.warmup_s * 250)
+            split = _Split(ap, lambda: len(marks) >= warm) if args.split else None
             if prof is not None:
                 # profile only the steady part: enable after the warm-up steps
                 def prof_step(fr, _inner=timed_step):
@@ -167,11 +168,73 @@ def live(args) -> dict:
         out["autopilot_cpu_us_per_period"] = round((c1 - c0) / n * 1e6, 1)
         out["wall_us_per_period"] = round((w1 - w0) / n * 1e6, 1)
         out["steady_real_time_factor"] = round(n / 250.0 / (w1 - w0), 2)
+        if split is not None:
+            out["split_cpu_us_per_period (un-profiled)"] = split.per_period(n)
         if prof is not None:
             out["profile_us_per_period (cProfile, inflated)"] = breakdown(prof, n)
             if args.pstats:
                 prof.dump_stats(args.pstats)
     return out
+
+
+class _Split:
+    """``live --split``: the autopilot's CPU (``time.process_time``) per period accumulated in its
+    parts, without cProfile's per-call overhead: the socket reads (the transport's ``_read``: the
+    waits' system calls and the wake-ups), the rest of the receive (framing, decode, tlog: what
+    ``HilClient.poll`` costs beyond the reads), the answer (``HilClient.send_controls``: encode,
+    tlog, ``sendto``), and the step less the answer (estimator, control, log)."""
+
+    def __init__(self, ap, measuring) -> None:
+        self.t = {"socket reads (transport._read)": 0.0, "receive less reads (framing, decode, tlog)": 0.0,
+                  "answer (send_controls: encode, tlog, sendto)": 0.0, "step less answer": 0.0}
+        self.measuring = measuring
+        hil, tr = ap.hil, ap.hil.transport
+        clock = time.process_time
+        keys = list(self.t)
+        acc = self.t
+        read, poll, send, step = tr._read, hil.poll, hil.send_controls, ap.step
+        inner = {"read": 0.0, "send": 0.0}
+
+        def timed_read(wait_s):
+            c = clock()
+            try:
+                return read(wait_s)
+            finally:
+                inner["read"] += clock() - c
+
+        def timed_poll(*a, **k):
+            inner["read"] = 0.0
+            c = clock()
+            try:
+                return poll(*a, **k)
+            finally:
+                if measuring():
+                    total = clock() - c
+                    acc[keys[0]] += inner["read"]
+                    acc[keys[1]] += total - inner["read"]
+
+        def timed_send(*a, **k):
+            c = clock()
+            try:
+                return send(*a, **k)
+            finally:
+                inner["send"] += clock() - c
+
+        def timed_step(fr):
+            inner["send"] = 0.0
+            c = clock()
+            try:
+                return step(fr)
+            finally:
+                if measuring():
+                    total = clock() - c
+                    acc[keys[2]] += inner["send"]
+                    acc[keys[3]] += total - inner["send"]
+
+        tr._read, hil.poll, hil.send_controls, ap.step = timed_read, timed_poll, timed_send, timed_step
+
+    def per_period(self, n: int) -> dict:
+        return {k: round(v / n * 1e6, 1) for k, v in self.t.items()}
 
 
 # ------------------------------------------------------------------ replay
@@ -213,13 +276,14 @@ class ReplayTransport:
     """Stands for the autopilot's HIL transport: each ``recv`` parses the next recorded period's
     datagram (the framing and decoding of the real link); ``send`` packs and keeps what is sent."""
 
-    def __init__(self, periods, system_id=1, component_id=1) -> None:
+    def __init__(self, periods, system_id=1, component_id=1, light_messages: bool = False) -> None:
         from pymavlink.dialects.v20 import common as M
 
         from hale_sitl.mavlink.framing import FrameParser, LinkCounters
 
         self.counters = LinkCounters()
-        self._parser = FrameParser(self.counters)
+        self.light_messages = light_messages
+        self._parser = FrameParser(self.counters, light=light_messages)
         self._periods = iter(periods)
         self._mav = M.MAVLink(self, srcSystem=system_id, srcComponent=component_id)
         self.sent: list[bytes] = []
@@ -251,10 +315,8 @@ def replay_autopilot(package, periods, gains, feedback: str, log_dir, timer=None
     args = apm.build_parser().parse_args(argv)
     ap = apm.Autopilot(args, apm.GainSchedule.load(gains), Path(log_dir))
     ap.hil.transport.close()
-    fake = ReplayTransport(periods)
-    hot = getattr(importlib.import_module(f"{package}.hil_client"), "HotFrameParser", None)
-    if hot is not None:  # the parser HilClient puts on its UDP link
-        fake._parser = hot(fake.counters)
+    # the messages as the link the autopilot opened gives them (light records or pymavlink's)
+    fake = ReplayTransport(periods, light_messages=getattr(ap.hil.transport, "light_messages", False))
     ap.hil.transport = fake
     n = 0
     try:
@@ -334,6 +396,9 @@ def main(argv=None) -> int:
     lv.add_argument("--gains", default=None)
     lv.add_argument("--log-dir", default=None, help="keep the logs here (default: a temporary folder)")
     lv.add_argument("--profile", action="store_true", help="cProfile the steady part, breakdown per component")
+    lv.add_argument("--split", action="store_true",
+                    help="un-profiled CPU per period of the socket reads, the rest of the receive, the answer "
+                         "and the step")
     lv.add_argument("--pstats", default=None, help="write the cProfile statistics to this file")
     rp = sub.add_parser("replay", help="a recorded flight's periods fed again to the autopilot, no sockets")
     rp.add_argument("log_dir", help="a flight's log folder (its autopilot-hil.tlog)")

@@ -131,6 +131,11 @@ class ElasticDecoder:
         self._chunks: dict[int, list[float]] = {}
         self.incomplete = 0
 
+    @property
+    def pending(self) -> int:
+        """Chunks held of a sample not complete yet (0: none)."""
+        return len(self._chunks)
+
     def feed(self, msg) -> ElasticSample | None:
         """Feed one message; returns a sample when all its chunks are in."""
         if msg.get_type() != "DEBUG_FLOAT_ARRAY":
@@ -142,7 +147,12 @@ class ElasticDecoder:
             if self._chunks:
                 self.incomplete += 1
             self._time_usec, self._chunks = msg.time_usec, {}
-        self._chunks[msg.array_id] = list(msg.data)
+        data = msg.data
+        if msg.array_id == 0 and not self._chunks and \
+                len(ELASTIC_HEADER) + 4 * (int(round(data[0])) + int(round(data[1]))) <= FLOATS_PER_MESSAGE:
+            # a whole sample in one message (the usual layout): what the reassembly below gives
+            return unpack_elastic(np.array(data, dtype=float), msg.time_usec * 1e-6)
+        self._chunks[msg.array_id] = list(data)
         if 0 not in self._chunks:
             return None
         head = self._chunks[0]

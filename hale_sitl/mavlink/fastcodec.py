@@ -267,6 +267,14 @@ class LightMessage:
     def get_signed(self) -> bool:
         return bool(self._frame[2] & mavlink.MAVLINK_IFLAG_SIGNED)
 
+    def get_header(self):
+        """pymavlink's header object of the frame (built on demand)."""
+        f = self._frame
+        return mavlink.MAVLink_header(self._msg_id, f[2], f[3], f[1], f[4], f[5], f[6])
+
+    _header = property(get_header)
+    """As on a pymavlink message (code that copies the sender's ids from a message reads it)."""
+
 
 def _char_field(raw: bytes) -> str:
     """pymavlink's ``str`` of a char field (its message constructors' conversion)."""

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from . import fastcodec
 from .fastcodec import decode_frame
 
 MAGIC_V1 = 0xFE
@@ -42,6 +43,7 @@ soak), at 8 about 9 us."""
 MAX_FRAMES_PER_DATAGRAM = 64
 """Good frames taken from one datagram (UDP); the rest is dropped."""
 _B_V1, _B_V2 = bytes([0xFE]), bytes([0xFD])
+_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 
 
 @dataclass
@@ -75,12 +77,47 @@ class FrameParser:
     ----------
     counters : LinkCounters
         Updated in place.
+    light : bool
+        Decode the frames of every HIL period (:data:`~hale_sitl.mavlink.fastcodec.HOT_MESSAGES`)
+        into :class:`~hale_sitl.mavlink.fastcodec.LightMessage` records (the field values
+        pymavlink's decode gives, ``get_type``, ``get_srcSystem`` ...; no pymavlink message
+        object); every other frame is a pymavlink message as without.  For links whose users
+        read fields only (the HIL link's two ends); off by default.
+
+    A datagram is first walked frame by frame while it holds well-formed MAVLink 2 frames back
+    to back (what a MAVLink sender writes, one frame or a period's several): each frame's length
+    from its header, its CRC checked, decoded; at the first byte that is not such a frame the
+    general scan below takes over from there, so what is counted and dropped is the same.
     """
 
-    def __init__(self, counters: LinkCounters) -> None:
+    def __init__(self, counters: LinkCounters, light: bool = False) -> None:
         self.counters = counters
+        self.light = bool(light)
         self._mav = mavlink.MAVLink(None)
         self._pending = b""
+
+    def _walk(self, buf: bytes, out: list) -> int:
+        """Take the well-formed MAVLink 2 frames at the start of a datagram ``buf`` (appended to
+        ``out`` as ``(message, frame)``, counted received); the index of the first byte that is
+        not one (``len(buf)`` when all are), from where the general scan goes on."""
+        i, n = 0, len(buf)
+        c = self.counters
+        check = self._check_and_decode
+        while i + 12 <= n and buf[i] == MAGIC_V2 and len(out) < MAX_FRAMES_PER_DATAGRAM:
+            flags = buf[i + 2]
+            if flags & ~_SIGNED:
+                break
+            total = 12 + buf[i + 1] + (SIGNATURE_LEN if flags & _SIGNED else 0)
+            if i + total > n:
+                break
+            frame = buf[i:i + total]
+            msg, _reason = check(frame)
+            if msg is None:
+                break  # the general scan counts it, as without the walk
+            out.append((msg, frame))
+            c.received += 1
+            i += total
+        return i
 
     def feed(self, data: bytes, stream: bool = False) -> list[tuple[object, bytes]]:
         """Parse bytes; return ``(message, raw_frame)`` for every valid frame.
@@ -103,7 +140,9 @@ class FrameParser:
         self._pending = b""
         c = self.counters
         out = []
-        i, n = 0, len(buf)
+        i, n = (self._walk(buf, out) if not stream else 0), len(buf)
+        if i == n:
+            return out
         covered = 0  # bytes before this belong to a bad frame already counted
         bad = 0  # rejected start bytes in this call
         max_bad = MAX_BAD_CANDIDATES if stream else MAX_BAD_CANDIDATES_DATAGRAM
@@ -166,6 +205,18 @@ class FrameParser:
 
     def _check_and_decode(self, frame: bytes) -> tuple[object, str]:
         """(message, "") or (None, name of the counter to increment)."""
+        if self.light and len(frame) >= 12 and frame[0] == MAGIC_V2:
+            # the hot messages' short path: CRC by fastcodec, a LightMessage; anything it does
+            # not take as it is (bad CRC, unknown flags, short, another type) goes the long way
+            flags = frame[2]
+            extra = fastcodec.crc_extra(frame[7] | (frame[8] << 8) | (frame[9] << 16))
+            if extra is not None and not flags & ~_SIGNED:
+                crc_at = len(frame) - (SIGNATURE_LEN if flags & _SIGNED else 0) - 2
+                if crc_at >= 10 and fastcodec.crc_x25(frame[1:crc_at] + bytes((extra,))) == \
+                        (frame[crc_at] | (frame[crc_at + 1] << 8)):
+                    msg = fastcodec.decode_frame_light(frame)
+                    if msg is not None:
+                        return msg, ""
         v2 = frame[0] == MAGIC_V2
         header = HEADER_V2 if v2 else HEADER_V1
         if v2:

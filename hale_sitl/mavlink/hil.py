@@ -118,7 +118,9 @@ class HilLink:
         self.url = url
         self.truth = bool(truth)
         self.wing_layout = wingsens.layout_id(wing_channels)
-        self.transport = transport or open_link(url, system_id=system_id, component_id=component_id, tlog=tlog)
+        # the autopilot's answers as light records (framing.FrameParser, light=True): fields only are read
+        self.transport = transport or open_link(url, system_id=system_id, component_id=component_id, tlog=tlog,
+                                                light_messages=True)
         self.stats = HilCounters()
         self._heartbeat = StreamScheduler({M.MAVLINK_MSG_ID_HEARTBEAT: 1.0})
         self.streams = StreamScheduler({M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: None,

@@ -68,12 +68,33 @@ class TlogWriter:
         self.write(time_s, packet)
         return True
 
+    def write_received_many(self, time_s: float, packets) -> int:
+        """:meth:`write_received` of each of ``packets`` in turn (one datagram's frames, one
+        stamp), in one write; the number recorded."""
+        second = math.floor(time_s) if math.isfinite(time_s) else 0
+        if second != self._second:
+            self._second, self._in_second = second, 0
+        room = self.max_received_per_s - self._in_second
+        n = len(packets)
+        take = n if n <= room else max(room, 0)
+        self.dropped += n - take
+        if take:
+            self._in_second += take
+            self.write_many(time_s, packets[:take] if take < n else packets)
+        return take
+
     def write(self, time_s: float, packet: bytes) -> None:
         """Record one raw packet stamped at simulation time ``time_s`` [s]."""
         usec = max(0, int(round((time_s + self.epoch_s) * 1e6)))
-        self._file.write(_STAMP.pack(usec))
-        self._file.write(packet)
+        self._file.write(_STAMP.pack(usec) + packet)
         self.packets += 1
+
+    def write_many(self, time_s: float, packets) -> None:
+        """Record several raw packets, all stamped at ``time_s`` [s] (what :meth:`write` of each
+        writes), in one write."""
+        stamp = _STAMP.pack(max(0, int(round((time_s + self.epoch_s) * 1e6))))
+        self._file.write(stamp + stamp.join(packets))
+        self.packets += len(packets)
 
     def flush(self) -> None:
         if not self._file.closed:

@@ -121,10 +121,19 @@ class Transport:
         Records every sent packet and the valid received ones (those signing
         refuses are not; a flood beyond the tlog's budget is only counted,
         see :mod:`.tlog`).
+    light_messages : bool
+        Received frames of the HIL period's messages come as
+        :class:`~hale_sitl.mavlink.fastcodec.LightMessage` records instead of
+        pymavlink message objects (see :class:`~.framing.FrameParser`).
     """
 
-    def __init__(self, system_id: int = 1, component_id: int = 1, tlog: TlogWriter | None = None) -> None:
+    def __init__(self, system_id: int = 1, component_id: int = 1, tlog: TlogWriter | None = None,
+                 light_messages: bool = False) -> None:
         self.counters = LinkCounters()
+        self.light_messages = bool(light_messages)
+        self._read_drained = False
+        """Set by :meth:`_read`: the socket was found empty after what it returned (no need to
+        ask it again before returning what came)."""
         self.tlog = tlog
         self.time_s = 0.0
         """Latest simulation time [s] given to send/recv (stamps the tlog)."""
@@ -279,28 +288,33 @@ class Transport:
                 break  # a flood that never lets the queue empty holds back neither what came nor the deadline
             wait = max(deadline - now, 0.0) if not out else 0.0
             chunks = self._read(wait)
+            drained = self._read_drained
             if not chunks:
                 if out or time.monotonic() >= deadline:
                     break
                 continue
             chunks_read += len(chunks)
+            tlog = self.tlog
             for parser, data, stream, peer in chunks:
                 frames = parser.feed(data, stream=stream)
-                if frames:
-                    self._heard(peer)
-                for msg, frame in frames:
-                    if signing is not None and not signing.accept(msg.get_msgId(), frame):
-                        continue  # refused: counted in signing.counters, never logged nor handled
-                    if self.tlog is not None:
-                        record = getattr(self.tlog, "write_received", None)
-                        if record is not None:
-                            record(self.time_s, frame)  # a flood is counted there, not stored
-                        else:
-                            self.tlog.write(self.time_s, frame)
+                if not frames:
+                    continue
+                self._heard(peer)
+                if signing is not None:  # refused: counted in signing.counters, never logged nor handled
+                    frames = [(msg, frame) for msg, frame in frames if signing.accept(msg.get_msgId(), frame)]
+                if tlog is not None and frames:
+                    record = getattr(tlog, "write_received_many", None)
+                    if record is not None:
+                        record(self.time_s, [frame for _, frame in frames])  # a flood is counted there, not stored
+                    else:
+                        one = getattr(tlog, "write_received", tlog.write)
+                        for _, frame in frames:
+                            one(self.time_s, frame)
+                for msg, _ in frames:
                     setattr(msg, PEER_ATTR, peer)
                     out.append((msg, peer))
-            if len(out) >= max_messages:
-                break
+            if len(out) >= max_messages or (out and drained):
+                break  # (drained: the queue was empty after these; asking again costs a system call)
         return out
 
     def recv(self, timeout_s: float = 0.0, time_s: float | None = None, max_messages: int = 4096) -> list:
@@ -346,12 +360,15 @@ class Transport:
 def _datagrams(sock, wait_s):
     """Up to READ_BATCH datagrams (data, address) waiting on a UDP socket.
 
-    Waits at most ``wait_s`` for the first; an ICMP error from an earlier send
-    (port unreachable) is skipped, never raised.
+    Waits at most ``wait_s`` for the first (``wait_s <= 0``: no wait, and no
+    ``select`` either: the socket is asked directly); an ICMP error from an
+    earlier send (port unreachable) is skipped, never raised.  Fewer than
+    READ_BATCH datagrams returned means the socket was found empty after them.
     """
-    ready, _, _ = select.select([sock], [], [], wait_s)
-    if not ready:
-        return []
+    if wait_s > 0:
+        ready, _, _ = select.select([sock], [], [], wait_s)
+        if not ready:
+            return []
     out = []
     for _ in range(READ_BATCH):
         try:
@@ -459,7 +476,7 @@ class UdpServerTransport(_UdpTransport):
         self._pinned: set = set()
         self._lanes: dict = {}  # pinned address -> its connected socket (see the class doc)
         self._backlog: list = []  # chunks read from a lane as it closed, returned by the next read
-        self._parser = FrameParser(self.counters)
+        self._parser = FrameParser(self.counters, light=self.light_messages)
 
     def pin_peer(self, peer) -> None:
         """Keep ``peer`` in the table whatever the silence or the other peers
@@ -512,13 +529,16 @@ class UdpServerTransport(_UdpTransport):
             # only the pinned peers wake a wait; the others are read as they come.  The main
             # socket's datagrams go first: a pinned peer's datagrams queued there before its lane
             # opened are older than any on the lane, and its order is the lockstep's
+            self._read_drained = False
             ready, _, _ = select.select(list(self._lanes.values()), [], [], 0.0 if chunks else wait_s)
             chunks += [(self._parser, data, False, addr) for data, addr in _datagrams(self._sock, 0.0)]
             for peer, lane in self._lanes.items():
                 if lane in ready:
                     chunks += [(self._parser, data, False, peer) for data, _ in _datagrams(lane, 0.0)]
         else:
-            chunks += [(self._parser, data, False, addr) for data, addr in _datagrams(self._sock, wait_s)]
+            got = _datagrams(self._sock, wait_s)
+            self._read_drained = len(got) < READ_BATCH
+            chunks += [(self._parser, data, False, addr) for data, addr in got]
         self._trim(time.monotonic())
         return chunks
 
@@ -565,11 +585,12 @@ class UdpClientTransport(_UdpTransport):
         _big_receive_buffer(self._sock)
         self._sock.bind((host if host in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
         self._sock.setblocking(False)
-        self._parser = FrameParser(self.counters)
+        self._parser = FrameParser(self.counters, light=self.light_messages)
 
     def _read(self, wait_s):
-        return [(self._parser, data, False, self._remote) for data, addr in _datagrams(self._sock, wait_s)
-                if addr[1] == self._remote[1]]
+        got = _datagrams(self._sock, wait_s)
+        self._read_drained = len(got) < READ_BATCH
+        return [(self._parser, data, False, self._remote) for data, addr in got if addr[1] == self._remote[1]]
 
     def _targets(self, peer):
         return [self._remote]  # one remote: every message goes to it
@@ -611,7 +632,7 @@ class TcpServerTransport(Transport):
             conn.settimeout(self.SEND_TIMEOUT_S)
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             _big_receive_buffer(conn)
-            self._clients[conn] = (FrameParser(self.counters), addr)
+            self._clients[conn] = (FrameParser(self.counters, light=self.light_messages), addr)
             self._by_peer[addr] = conn
 
     def _drop(self, conn):
@@ -683,7 +704,8 @@ class TcpServerTransport(Transport):
 
 def open_link(url: str = DEFAULT_URL, *, system_id: int = 1, component_id: int = 1,
               tlog: TlogWriter | None = None, peer_timeout_s: float = DEFAULT_PEER_TIMEOUT_S,
-              max_peers: int = MAX_UDP_PEERS, signing_key: bytes | None = None) -> Transport:
+              max_peers: int = MAX_UDP_PEERS, signing_key: bytes | None = None,
+              light_messages: bool = False) -> Transport:
     """Open a link from a connection string (see module docstring).
 
     Parameters
@@ -698,9 +720,11 @@ def open_link(url: str = DEFAULT_URL, *, system_id: int = 1, component_id: int =
         ``udpin`` only: the peer table (see :class:`UdpServerTransport`).
     signing_key : bytes, optional
         MAVLink 2 signing key (32 bytes; :meth:`Transport.set_signing_key`).
+    light_messages : bool
+        The HIL period's messages received as light records (see :class:`Transport`).
     """
     kind, host, port = parse_url(url)
-    kwargs = dict(system_id=system_id, component_id=component_id, tlog=tlog)
+    kwargs = dict(system_id=system_id, component_id=component_id, tlog=tlog, light_messages=light_messages)
     if kind == "udpin":
         link = UdpServerTransport(host, port, max_peers=max_peers, peer_timeout_s=peer_timeout_s, **kwargs)
     elif kind == "udpout":
