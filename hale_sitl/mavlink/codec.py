@@ -106,6 +106,8 @@ def euler_from_quat(quat_wxyz) -> np.ndarray:
 
 
 def _f(values) -> list[float]:
+    if type(values) is np.ndarray and values.dtype == np.float64 and values.ndim == 1:
+        return values.tolist()  # the same floats, without a float() call each
     return [float(v) for v in values]
 
 

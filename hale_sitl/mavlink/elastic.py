@@ -62,11 +62,15 @@ def elastic_layout(n_bending: int, n_torsion: int) -> tuple[str, ...]:
     return tuple(names)
 
 
+def _size(x) -> int:
+    return x.size if type(x) is np.ndarray else np.size(x)
+
+
 def _mode_counts(sample: ElasticSample) -> tuple[int, int]:
-    nb, nt = np.size(sample.q_r), np.size(sample.xi_r)
+    nb, nt = _size(sample.q_r), _size(sample.xi_r)
     for name, count in ELASTIC_ARRAYS:
         expected = nb if count == "n_bending" else nt
-        if np.size(getattr(sample, name)) != expected:
+        if _size(getattr(sample, name)) != expected:
             raise ValueError(f"ElasticSample.{name} has {np.size(getattr(sample, name))} values, expected {expected} ({count})")
     return nb, nt
 
@@ -106,17 +110,20 @@ def unpack_elastic(values, time_s: float) -> ElasticSample:
 def encode_elastic(sample: ElasticSample) -> list:
     """ElasticSample -> list of ``DEBUG_FLOAT_ARRAY`` messages (one unless the
     layout exceeds 58 floats)."""
-    flat = pack_elastic(sample)
-    n_msgs = max(1, math.ceil(flat.size / FLOATS_PER_MESSAGE))
-    padded = np.zeros(n_msgs * FLOATS_PER_MESSAGE)
-    padded[: flat.size] = flat
+    # the floats of pack_elastic(sample), as Python floats, without the intermediate arrays
+    nb, nt = _mode_counts(sample)
+    values = [float(nb), float(nt)] + [float(getattr(sample, n)) for n in ELASTIC_HEADER[2:]]
+    for name, _ in ELASTIC_ARRAYS:
+        a = getattr(sample, name)
+        values += (a.ravel() if type(a) is np.ndarray and a.dtype == np.float64
+                   else np.asarray(a, dtype=float).ravel()).tolist()
+    n_msgs = max(1, math.ceil(len(values) / FLOATS_PER_MESSAGE))
+    values += [0.0] * (n_msgs * FLOATS_PER_MESSAGE - len(values))
     t_us = time_usec(sample.time_s)
-    return [
-        mavlink.MAVLink_debug_float_array_message(
-            t_us, ELASTIC_NAME.encode("ascii"), k, [float(v) for v in padded[k * FLOATS_PER_MESSAGE : (k + 1) * FLOATS_PER_MESSAGE]]
-        )
-        for k in range(n_msgs)
-    ]
+    name = ELASTIC_NAME.encode("ascii")
+    return [mavlink.MAVLink_debug_float_array_message(
+                t_us, name, k, values[k * FLOATS_PER_MESSAGE:(k + 1) * FLOATS_PER_MESSAGE])
+            for k in range(n_msgs)]
 
 
 class ElasticDecoder:

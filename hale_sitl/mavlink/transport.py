@@ -194,7 +194,13 @@ class Transport:
             self._mav.send(msg)  # no peer yet: counted and logged, sent nowhere
             return
         for p in targets:
-            self._packer(p).send(msg)
+            mav = self._packers.get(p) or self._packer(p)
+            # pymavlink's MAVLink.send (no send callback is ever set here), then straight to _emit
+            buf = msg.pack(mav)
+            mav.seq = (mav.seq + 1) % 256
+            mav.total_packets_sent += 1
+            mav.total_bytes_sent += len(buf)
+            self._emit(buf, p)
 
     def _packer(self, peer):
         mav = self._packers.get(peer)
