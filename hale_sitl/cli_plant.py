@@ -97,6 +97,9 @@ def add_subcommands(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-truth", action="store_true",
                    help="send neither HIL_STATE_QUATERNION nor ELASTIC on the HIL link: the autopilot gets what "
                         "flight hardware has (IMU, GPS, air data, the WINGSENS wing sensors)")
+    p.add_argument("--hil-datagram-per-message", action="store_true",
+                   help="send every HIL message in its own datagram (default: one datagram per sensor period, "
+                        "its frames back to back, as MAVLink allows; for a client that reads one message a datagram)")
     p.add_argument("--hil-sysid", type=int, metavar="N",
                    help="the autopilot's MAVLink system id (1..255): only its actuator messages and commands are "
                         "taken (default: lock onto the first autopilot HEARTBEAT)")
@@ -410,6 +413,7 @@ def run_plant(args) -> int:
                 if not args.no_hil_tlog:
                     tlogs["hil"] = TlogWriter(log_dir / HIL_TLOG, epoch_s=wall_start)
                 hil = HilLink(args.hil, tlog=tlogs.get("hil"), elastic_rate_hz=args.elastic_rate,
+                              coalesce=not args.hil_datagram_per_message,
                               autopilot_sysid=args.hil_sysid, truth=not args.no_truth,
                               wing_channels=plant.sensors.wing_set.names)
                 if hil_key is not None:  # everything of the autopilot signed, HEARTBEAT too

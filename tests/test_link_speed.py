@@ -177,3 +177,40 @@ def test_a_period_datagram_is_received_whole_and_the_next_on_the_next_call():
     finally:
         plant.close()
         ap.close()
+
+
+@pytest.mark.parametrize("coalesce", [True, False])
+def test_one_datagram_per_period_or_per_message(coalesce):
+    """HilLink(coalesce=False) (``plant --hil-datagram-per-message``): one message a datagram, for
+    clients that read one; the messages and their order are the same either way."""
+    import socket
+
+    from hale_sitl.mavlink.hil import HilLink
+    from hale_sitl.sensors.samples import GpsSample, ImuSample
+
+    hil = HilLink("udpin:127.0.0.1:0", coalesce=coalesce)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.bind(("127.0.0.1", 0))
+    client.settimeout(1.0)
+    try:
+        hb = packed(M.MAVLink_heartbeat_message(M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_PX4, 0, 0, 4, 3))
+        client.sendto(hb, hil.transport.local_address)
+        hil.poll(1.0)
+        imu = ImuSample(0.004, np.zeros(3), np.zeros(3), np.zeros(3), 7000.0, 100.0, 18000.0, -56.5)
+        gps = GpsSample(0.004, 47.0, 8.0, 18000.0, np.array([50.0, 0.0, 0.0]))
+        with hil.coalesced():
+            hil.send_gps(0.004, gps)
+            hil.send_sensors(0.004, imu)
+        datagrams = []
+        client.settimeout(0.3)
+        try:
+            while True:
+                datagrams.append(client.recvfrom(65535)[0])
+        except socket.timeout:
+            pass
+        types = [m.get_type() for d in datagrams for m, _ in FrameParser(LinkCounters()).feed(d)]
+        assert types == ["HEARTBEAT", "HIL_GPS", "HIL_SENSOR"]
+        assert len(datagrams) == (1 if coalesce else 3)
+    finally:
+        client.close()
+        hil.close()

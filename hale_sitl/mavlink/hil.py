@@ -30,6 +30,7 @@ if it arrived after the last HIL_SENSOR was sent.  Older commands are stale
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections import deque
@@ -96,6 +97,11 @@ class HilLink:
     wing_channels : tuple of str
         Names of the wing sensor channels (the aircraft file's order): the
         layout id of the WINGSENS message.
+    coalesce : bool
+        True (default): :meth:`coalesced` gathers a period's messages into one datagram (their
+        frames back to back, as MAVLink allows and pymavlink, MAVProxy, MAVSDK and PX4 parse);
+        False: every message in its own datagram, for a client that reads one message per
+        datagram (``hale-sitl plant --hil-datagram-per-message``).
     autopilot_sysid : int, optional
         The autopilot's MAVLink system id: the link is locked to it from the
         start.  Default: the link locks onto the first system that sends a
@@ -110,12 +116,13 @@ class HilLink:
                  mag_rate_hz: float | None = None, baro_rate_hz: float | None = None,
                  elastic_rate_hz: float | None = DEFAULT_ELASTIC_RATE_HZ,
                  autopilot_sysid: int | None = None, truth: bool = True,
-                 wing_channels: tuple[str, ...] = ()) -> None:
+                 wing_channels: tuple[str, ...] = (), coalesce: bool = True) -> None:
         if autopilot_sysid is not None and not (isinstance(autopilot_sysid, int) and 1 <= autopilot_sysid <= 255):
             raise ValueError(f"autopilot system id must be an integer 1..255 (got {autopilot_sysid!r})")
         if elastic_rate_hz is not None and not (math.isfinite(elastic_rate_hz) and elastic_rate_hz >= 0):
             raise ValueError(f"elastic rate must be a finite rate >= 0 Hz (got {elastic_rate_hz})")
         self.url = url
+        self.coalesce = bool(coalesce)
         self.truth = bool(truth)
         self.wing_layout = wingsens.layout_id(wing_channels)
         # the autopilot's answers as light records (framing.FrameParser, light=True): fields only are read
@@ -150,8 +157,9 @@ class HilLink:
         self.elastic_decoder = elastic.ElasticDecoder()
 
     def coalesced(self):
-        """Context manager: one period's messages leave in one datagram (see Transport.coalesced)."""
-        return self.transport.coalesced()
+        """Context manager: one period's messages leave in one datagram (see Transport.coalesced);
+        with ``coalesce=False`` a block that changes nothing (one datagram per message)."""
+        return self.transport.coalesced() if self.coalesce else contextlib.nullcontext()
 
     @property
     def counters(self):
