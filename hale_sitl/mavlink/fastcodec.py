@@ -319,10 +319,37 @@ def decode_frame_light(frame: bytes):
     return _LIGHT[mid](layout.struct.unpack(body[:size]), frame)
 
 
+_CHECKED = {mid: (layout.crc_extra_byte, layout.struct.unpack, layout.struct.size, _LIGHT[mid])
+            for mid, layout in _LAYOUTS.items()}
+
+
+def decode_checked_light(frame: bytes):
+    """A MAVLink 2 frame of a :data:`HOT_MESSAGES` type whose incompatibility flags are at most
+    "signed" and whose CRC checks -> its :class:`LightMessage` (as :func:`decode_frame_light`);
+    None for anything else (another type, other flags, short, bad CRC), to be checked and counted
+    the long way.  One lookup per frame: what :func:`crc_extra`, :func:`crc_x25` and
+    :func:`decode_frame_light` do, in one call (the signature is the caller's to check)."""
+    n = len(frame)
+    if n < 12 or frame[0] != 253:
+        return None
+    entry = _CHECKED.get(frame[7] | (frame[8] << 8) | (frame[9] << 16))
+    flags = frame[2]
+    if entry is None or flags & ~mavlink.MAVLINK_IFLAG_SIGNED:
+        return None
+    extra, unpack, size, make = entry
+    crc_at = n - (13 if flags & mavlink.MAVLINK_IFLAG_SIGNED else 0) - 2
+    if crc_at < 10 or _crc(frame[1:crc_at] + extra) != (frame[crc_at] | (frame[crc_at + 1] << 8)):
+        return None
+    body = frame[10:10 + frame[1]]
+    if len(body) < size:
+        body = body + bytes(size - len(body))  # MAVLink 2 trailing zeros
+    return make(unpack(body[:size]), frame)
+
+
 def crc_extra(msg_id: int) -> int | None:
     """The CRC extra of a :data:`HOT_MESSAGES` message id (None for the others)."""
     layout = _LAYOUTS.get(msg_id)
     return None if layout is None else layout.crc_extra
 
 
-__all__ += ["LightMessage", "crc_extra", "crc_x25", "decode_frame_light"]
+__all__ += ["LightMessage", "crc_extra", "crc_x25", "decode_checked_light", "decode_frame_light"]

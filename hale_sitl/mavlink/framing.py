@@ -205,18 +205,12 @@ class FrameParser:
 
     def _check_and_decode(self, frame: bytes) -> tuple[object, str]:
         """(message, "") or (None, name of the counter to increment)."""
-        if self.light and len(frame) >= 12 and frame[0] == MAGIC_V2:
+        if self.light:
             # the hot messages' short path: CRC by fastcodec, a LightMessage; anything it does
             # not take as it is (bad CRC, unknown flags, short, another type) goes the long way
-            flags = frame[2]
-            extra = fastcodec.crc_extra(frame[7] | (frame[8] << 8) | (frame[9] << 16))
-            if extra is not None and not flags & ~_SIGNED:
-                crc_at = len(frame) - (SIGNATURE_LEN if flags & _SIGNED else 0) - 2
-                if crc_at >= 10 and fastcodec.crc_x25(frame[1:crc_at] + bytes((extra,))) == \
-                        (frame[crc_at] | (frame[crc_at + 1] << 8)):
-                    msg = fastcodec.decode_frame_light(frame)
-                    if msg is not None:
-                        return msg, ""
+            msg = fastcodec.decode_checked_light(frame)
+            if msg is not None:
+                return msg, ""
         v2 = frame[0] == MAGIC_V2
         header = HEADER_V2 if v2 else HEADER_V1
         if v2:
