@@ -1,7 +1,6 @@
-"""Issue 11's requirements on the aircraft, checked on the candidate recalibration
-``shampo_balanced`` (hale_sitl/data/shampo_balanced.toml; the default bundled aircraft, which flutters at
-60.3 m/s at 18 km, does not meet them yet: docs/validation_balanced.md says what the candidate trades):
-a flight envelope that is the paper's.
+"""Issue 11's requirements on the bundled aircraft (hale_sitl/data/shampo.toml, the recalibration with
+the wing pods balanced; the earlier default ``shampo_coupled`` fluttered at 60.3 m/s at 18 km and does
+not meet them: docs/validation_coupled.md): a flight envelope that is the paper's.
 
 * every elastic root of the complete model stable at 40, 50, 60 m/s at 18 km (Table 3);
 * the flutter speed at 18 km above 60 m/s by the stated margin, 10 % (V_MARGIN of tools/calibrate_shampo.py);
@@ -21,13 +20,13 @@ from hale_sitl.model.model import FlexibleAircraft
 
 ALT = 18000.0
 MARGIN = 1.10
-BALANCED = "shampo_balanced"  # loaded by name from hale_sitl/data
+BUNDLED = None  # the bundled aircraft
 OMEGA_ELASTIC = 5.0  # rad/s: the complete model's rigid-body roots are slower (Table 3: short period 3.9)
 
 
 @pytest.fixture(scope="module")
 def roots():
-    fa = FlexibleAircraft.from_file(BALANCED)
+    fa = FlexibleAircraft.from_file(BUNDLED)
     env = environment_vector(ALT)
     out = {}
     for V in (40.0, 50.0, 60.0):
@@ -59,7 +58,7 @@ def test_complete_torsion_roots_within_5_percent_of_the_restrained(roots):
 
 
 def test_flutter_speed_at_18_km_clears_60_m_s_by_the_margin():
-    found = flutter.find_flutter(flutter.FlutterProblem(FlexibleAircraft.from_file(BALANCED), ALT, "complete"))
+    found = flutter.find_flutter(flutter.FlutterProblem(FlexibleAircraft.from_file(BUNDLED), ALT, "complete"))
     if found.result is None:  # no crossing below the search's end (Mach 0.9, or no level trim)
         assert found.searched_to_m_s > MARGIN * 60.0, found.stopped_by
     else:

@@ -23,17 +23,17 @@ published calibration targets:
 Tables 3, 4, 6 and the flutter results are NOT used: they are what the
 model must predict.
 
-Run: ``python tools/calibrate_shampo.py --start docs/calibration_params_balanced.json``
-(a few minutes; the fit is local, so the start matters: the committed candidate
+Run: ``python tools/calibrate_shampo.py --start docs/calibration_params.json``
+(a few minutes; the fit is local, so the start matters: the bundled aircraft
 came from the first candidate's parameters by the warm-started runs listed in
-docs/calibration_balanced.md); it writes the candidate recalibration of issue 11,
-``hale_sitl/data/shampo_balanced.toml`` and ``docs/calibration_params_balanced.json``
-(use --out and --params-out to write elsewhere); then
-``python tools/calibration_report.py`` writes ``docs/calibration_balanced.md``.
-The default bundled aircraft, ``hale_sitl/data/shampo.toml``, was written by
-this tool as it was at commit 82386e0 (before the pod balancing and the
-coupling and envelope constraints; ``git show 82386e0:tools/calibrate_shampo.py``)
-and is described by ``docs/calibration.md``.
+docs/calibration.md); it writes the bundled aircraft of issue 11,
+``hale_sitl/data/shampo.toml`` and ``docs/calibration_params.json`` (use --out
+and --params-out to write elsewhere); then ``python tools/calibration_report.py``
+writes ``docs/calibration.md``.  The earlier default, ``shampo_coupled``
+(``hale_sitl/data/shampo_coupled.toml``, pods off the elastic axis), was written
+by this tool as it was at commit 82386e0 (``git show
+82386e0:tools/calibrate_shampo.py``) and is described by
+``docs/calibration_coupled.md``.
 """
 
 from __future__ import annotations
@@ -172,7 +172,7 @@ PARAMS = [
 # optional design freedoms (--design-freedoms): a rigging incidence of the tailplane (every aircraft sets one) and
 # a linear geometric washout of the wing (most HALE wings have one).  Without them the tail carries no lift at zero
 # incidence and every wing section has the same CL0, which ties Table 1's elevator to the wing's own C_m and its
-# twist (docs/calibration_balanced.md, 'Tables 1 and 2 against the coupling')
+# twist (docs/calibration.md, 'Tables 1 and 2 against the coupling')
 PARAMS_DESIGN = [
     Param("htail_incidence", -0.12, 0.12, 0.0, "rad", "tailplane rigging incidence (nose-up positive)"),
     Param("washout", -0.08, 0.02, 0.0, "rad", "wing geometric twist at the tip, linear from zero at the root (nose-up positive)"),
@@ -289,7 +289,7 @@ def aircraft_dict(p, mu, EI, GJ, Cm_tail=0.0):
     st["torsional_inertia_kg_m"] = (mass * (p["cg_offset"] ** 2 + (p["gyration"] * _chord(p)) ** 2)).tolist()
     d = {
         "name": "SHAMPO-like",
-        "description": "Calibrated SHAMPO-like solar HALE UAV, wing pods balanced (tools/calibrate_shampo.py; docs/calibration_balanced.md)",
+        "description": "Calibrated SHAMPO-like solar HALE UAV, wing pods balanced (tools/calibrate_shampo.py; docs/calibration.md)",
         # the paper's strip forces as written (Eq. 13: rotated by alpha with the twist): its Table 1 thrusts,
         # above the quasi-rigid ones at every speed, need them (docs/model.md)
         "aero_model": AERO_MODEL,
@@ -570,11 +570,11 @@ def main(argv=None):
     global AERO_MODEL, TRIM_WEIGHT, T5_WEIGHT
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--max-nfev", type=int, default=60)
-    ap.add_argument("--out", type=Path, default=ROOT / "hale_sitl" / "data" / "shampo_balanced.toml")
+    ap.add_argument("--out", type=Path, default=ROOT / "hale_sitl" / "data" / "shampo.toml")
     ap.add_argument("--start", type=Path, help="start from a previous run's docs/calibration_params.json")
     ap.add_argument("--aero-model", choices=("paper", "present"), default=AERO_MODEL,
                     help="strip force axes of the calibrated aircraft (default: %(default)s)")
-    ap.add_argument("--params-out", type=Path, default=ROOT / "docs" / "calibration_params_balanced.json")
+    ap.add_argument("--params-out", type=Path, default=ROOT / "docs" / "calibration_params.json")
     ap.add_argument("--trim-weight", type=float, default=TRIM_WEIGHT,
                     help="weight of the Table 1 and 2 residuals (default: %(default)s)")
     ap.add_argument("--t5-weight", type=float, default=T5_WEIGHT,
@@ -610,7 +610,7 @@ def main(argv=None):
         "The paper (Tuzcu et al. 2007) publishes no distributions: these are invented, physically plausible",
         "values calibrated to Eqs. (42), (46), (47) and Tables 1, 2, 5, with the design requirements of issue 11",
         "(torsion roots of the complete model near the restrained ones, elastic roots stable to 66 m/s at 18 km).",
-        "Assumptions and residuals: docs/calibration_balanced.md. Units SI; frames in docs/aircraft_format.md.",
+        "Assumptions and residuals: docs/calibration.md. Units SI; frames in docs/aircraft_format.md.",
     ]
     write_toml(out["dict"], args.out, header)
     json.dump({"params": p, "masses": dict(zip(MASS_GROUPS, out["mass"][0].tolist())),

@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
-"""Write docs/calibration_balanced.md: a calibrated aircraft's targets against what it achieves.
+"""Write docs/calibration.md: a calibrated aircraft's targets against what it achieves.
 
-Evaluates an aircraft file as it is (no fitting; by default ``hale_sitl/data/shampo_balanced.toml``, the
-candidate of issue 11) against the calibration targets of the paper (Eqs. 42, 46, 47, Tables 1, 2, 5) and
+Evaluates an aircraft file as it is (no fitting; by default ``hale_sitl/data/shampo.toml``, the
+bundled aircraft, issue 11's recalibration) against the calibration targets of the paper (Eqs. 42, 46, 47, Tables 1, 2, 5) and
 lists every assumption of the data set.  Run after tools/calibrate_shampo.py:
-``python tools/calibration_report.py [--aircraft shampo_balanced] [--params docs/calibration_params_balanced.json]
-[--out docs/calibration_balanced.md] [--title "..."]``.
+``python tools/calibration_report.py [--aircraft shampo] [--params docs/calibration_params.json]
+[--out docs/calibration.md] [--title "..."]``.
 """
 
 from __future__ import annotations
@@ -44,13 +44,13 @@ def _within(rels):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--aircraft", default="shampo_balanced", help="aircraft file or bundled name (%(default)s)")
-    ap.add_argument("--params", type=Path, default=ROOT / "docs" / "calibration_params_balanced.json",
+    ap.add_argument("--aircraft", default="shampo", help="aircraft file or bundled name (%(default)s)")
+    ap.add_argument("--params", type=Path, default=ROOT / "docs" / "calibration_params.json",
                     help="the calibration's parameters, as tools/calibrate_shampo.py --params-out wrote them")
-    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "calibration_balanced.md")
-    ap.add_argument("--validation", default="docs/validation_balanced.md",
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "calibration.md")
+    ap.add_argument("--validation", default="docs/validation.md",
                     help="the validation document of the same aircraft (named in the text)")
-    ap.add_argument("--title", default="Calibration of the candidate recalibration `shampo_balanced` (issue 11)")
+    ap.add_argument("--title", default="Calibration of the bundled aircraft (issue 11's recalibration, wing pods balanced)")
     a = ap.parse_args(argv)
     fa = FlexibleAircraft.from_file(a.aircraft)
     params = json.loads(a.params.read_text())

@@ -171,11 +171,11 @@ def main(argv=None) -> int:
               "Published numbers from `paper_data.json`; relative error = |ours - paper| / |paper| "
               "(a printed 0 matches when ours rounds to it). Tables 3-6 and the flutter results are "
               "predictions: nothing is tuned to them.")
-    if a.aircraft == "shampo_balanced":
-        md.append(" Two design requirements of the candidate's calibration (issue 11) "
+    if a.aircraft in (None, "shampo"):
+        md.append(" Two design requirements of the bundled aircraft's calibration (issue 11) "
                   "touch Table 3 without fitting its numbers: the complete model's torsion roots within 4.5 % of the "
                   "restrained ones at 50 m/s, and every elastic root of the complete model stable (Re < -0.02 1/s) "
-                  "at 40, 50, 60 and 66 m/s (docs/calibration_balanced.md).")
+                  "at 40, 50, 60 and 66 m/s (docs/calibration.md).")
     md.append(" The aircraft data are still being calibrated, so these numbers move with it.\n")
 
     # -------- Eq. 42

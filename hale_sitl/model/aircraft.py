@@ -433,13 +433,15 @@ BUNDLED = "shampo.toml"
 AERO_MODELS = ("present", "paper")
 
 
-BUNDLED_ALTERNATIVES = ("shampo_balanced",)
-"""Other aircraft shipped in hale_sitl/data, loaded by name (``--aircraft shampo_balanced``):
-the candidate recalibration of issue 11 (docs/calibration_balanced.md, docs/validation_balanced.md)."""
+BUNDLED_ALTERNATIVES = ("shampo_coupled",)
+"""Other aircraft shipped in hale_sitl/data, loaded by name (``--aircraft shampo_coupled``): the
+earlier default, whose wing pods and engines sit off the elastic axis (strong rigid-elastic
+coupling; it flutters at 60.4 m/s at 18 km, and on it a quasi-rigid LQR destabilises the complete
+model, the paper's conclusion 5; docs/calibration_coupled.md, docs/validation_coupled.md)."""
 
 
 def _bundled_name(path) -> str | None:
-    """``"shampo_balanced"`` (a bare name, no such file here) -> the bundled file of that name, if any."""
+    """``"shampo_coupled"`` (a bare name, no such file here) -> the bundled file of that name, if any."""
     p = Path(path)
     if p.exists() or p.parent != Path(".") or p.suffix not in ("", ".toml"):
         return None
@@ -454,7 +456,7 @@ def aircraft_source_exists(path) -> bool:
 
 def load_aircraft(path: str | Path | None = None) -> Aircraft:
     """Load an aircraft file; ``None`` loads the bundled SHAMPO-like aircraft, a
-    bare name such as ``"shampo_balanced"`` another bundled one (BUNDLED_ALTERNATIVES)."""
+    bare name such as ``"shampo_coupled"`` another bundled one (BUNDLED_ALTERNATIVES)."""
     bundled = BUNDLED if path is None else _bundled_name(path)
     if bundled is not None:
         text = resources.files("hale_sitl.data").joinpath(bundled).read_text()
