@@ -52,6 +52,19 @@ def fa():
     return FlexibleAircraft.from_file()
 
 
+COUPLED = "shampo_coupled"
+"""The earlier bundled aircraft (pods off the elastic axis): the one on which a quasi-rigid LQR
+destabilises the complete model, the paper's conclusion 5 (docs/model.md, "The flutter mechanism")."""
+
+
+@pytest.fixture(scope="session")
+def fa_coupled():
+    """``shampo_coupled``, 2 bending + 2 torsion modes: the tests of the paper's conclusion 5 fly it."""
+    from hale_sitl.model.model import FlexibleAircraft
+
+    return FlexibleAircraft.from_file(COUPLED)
+
+
 @pytest.fixture(scope="session")
 def trim50(fa):
     """The bundled aircraft at 50 m/s, 18 km: ``fa, env, tq, tc, lc, lq`` (quasi-rigid trim, complete

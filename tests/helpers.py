@@ -54,8 +54,9 @@ def build(d: dict, nb=2, nt=2) -> FlexibleAircraft:
 _SCHEDULES: dict = {}
 
 
-def bundled_schedule(speeds_m_s, altitude_m: float = 18000.0) -> dict:
-    """The gain schedule of the bundled aircraft (2 + 2 modes) at these speeds, designed once per
+def bundled_schedule(speeds_m_s, altitude_m: float = 18000.0, aircraft: str | None = None) -> dict:
+    """The gain schedule of a bundled aircraft (``aircraft``: None, the default one, or a bundled
+    name such as ``"shampo_coupled"``; 2 + 2 modes) at these speeds, designed once per
     test process and shared by the modules that fly it (each caller gets its own copy).  It goes
     through the session's private schedule cache (tests/conftest.py), so `hale-sitl fly` without
     --gains and `replay` in a subprocess find the same design instead of designing again."""
@@ -67,7 +68,7 @@ def bundled_schedule(speeds_m_s, altitude_m: float = 18000.0) -> dict:
 
     from hale_sitl.analysis.schedule import default_cache_dir
 
-    key = (tuple(float(v) for v in speeds_m_s), float(altitude_m))
+    key = (tuple(float(v) for v in speeds_m_s), float(altitude_m), aircraft)
     if key not in _SCHEDULES:
         # The xdist workers share the session's cache folder (they inherit HALE_SITL_CACHE from the
         # process that loaded tests/conftest.py first): one designs, the other waits and loads the file.
@@ -75,7 +76,7 @@ def bundled_schedule(speeds_m_s, altitude_m: float = 18000.0) -> dict:
         cache.mkdir(parents=True, exist_ok=True)
         with open(cache / "tests-design.lock", "w") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
-            path = cached_schedule(FlexibleAircraft.from_file(), list(key[0]), key[1])
+            path = cached_schedule(FlexibleAircraft.from_file(aircraft), list(key[0]), key[1], aircraft_path=aircraft)
             _SCHEDULES[key] = path.read_text()
     return json.loads(_SCHEDULES[key])
 

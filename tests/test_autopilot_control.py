@@ -32,6 +32,13 @@ def schedule(fa):
     return GainSchedule.load(bundled_schedule([40.0, 50.0, 60.0], ALT))  # designed once per session
 
 
+@pytest.fixture(scope="module")
+def coupled_schedule(fa_coupled):
+    """The schedule of shampo_coupled, where the quasi-rigid design destabilises the complete model
+    (the paper's conclusion 5; on the bundled aircraft it does not: docs/model.md)."""
+    return GainSchedule.load(bundled_schedule([40.0, 50.0, 60.0], ALT, "shampo_coupled"))
+
+
 def fly(fa, schedule, feedback, perturb, duration_s, mode=modes.CRUISE, on_step=None, speed=50.0):
     plant = make_plant(PlantConfig(speed_m_s=speed, altitude_m=ALT, sensors=SensorConfig(noise=False),
                                    perturb_velocity=perturb), fa=fa)
@@ -84,10 +91,11 @@ def test_full_feedback_recovers_from_the_paper_sideslip(fa, schedule):
     assert np.max(np.abs(rows[:, 5] - ALT)) < 20.0  # altitude held through the upset
 
 
-def test_rigid_feedback_grows_at_the_sampled_linear_rate(fa, schedule):
-    """The quasi-rigid design destabilises the flexible aircraft (paper, Table 6): the
+def test_rigid_feedback_grows_at_the_sampled_linear_rate(fa_coupled, coupled_schedule):
+    """The quasi-rigid design destabilises the flexible aircraft (paper, Table 6; on shampo_coupled): the
     tip twist oscillation grows at the rate and frequency of the sampled linear loop
     until the servo rate limit caps it (a limit cycle, not a numerical blow-up)."""
+    fa, schedule = fa_coupled, coupled_schedule
     lam = sampled_prediction(fa, schedule, "rigid")
     assert lam.real > 0.05  # the prediction itself says unstable
     try:
@@ -112,10 +120,12 @@ def test_rigid_feedback_grows_at_the_sampled_linear_rate(fa, schedule):
     assert omega == pytest.approx(abs(lam.imag), rel=0.03)
 
 
-def test_full_feedback_prediction_is_stable_and_rigid_is_not_with_these_servos(fa, schedule):
-    """The sampled loop through the plant's servos: the design rule behind the servo data."""
+def test_full_feedback_prediction_is_stable_with_these_servos(fa, schedule, fa_coupled, coupled_schedule):
+    """The sampled loop through the plant's servos: the design rule behind the servo data (full feedback
+    stable on both bundled aircraft; the rigid-body design unstable on shampo_coupled, conclusion 5)."""
     assert sampled_prediction(fa, schedule, "full").real < 0.0
-    assert sampled_prediction(fa, schedule, "rigid").real > 0.0
+    assert sampled_prediction(fa_coupled, coupled_schedule, "full").real < 0.0
+    assert sampled_prediction(fa_coupled, coupled_schedule, "rigid").real > 0.0
 
 
 def test_altitude_change_is_flown_within_the_climb_limit(fa, schedule):

@@ -244,8 +244,8 @@ def test_frequency_is_the_crossing_roots_on_an_aircraft_whose_bracket_ends_sit_o
     torsion).  Reference: quasi-rigid trims by the reference solver (numpy kernel, complex-step Newton),
     complex-step A_R, the bracket scanned every 0.5 m/s; the candidate is used only when its lower end
     really sits on another mode by that reference."""
-    for fa, alt in ((FlexibleAircraft.from_file(), 18000.0), (FlexibleAircraft.from_file(), 0.0),
-                    (uniform_wing(-0.2, 3.0e6), 18000.0)):
+    coupled = FlexibleAircraft.from_file("shampo_coupled")  # the bundled aircraft has no such bracket
+    for fa, alt in ((coupled, 18000.0), (coupled, 0.0), (uniform_wing(-0.2, 3.0e6), 18000.0)):
         env = environment_vector(alt)
 
         def osc_ref(V):

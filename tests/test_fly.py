@@ -31,6 +31,14 @@ def gains(tmp_path_factory):
     return path
 
 
+@pytest.fixture(scope="module")
+def coupled_gains(tmp_path_factory):
+    """shampo_coupled's schedule: the aircraft on which the quasi-rigid design destabilises the wing."""
+    path = tmp_path_factory.mktemp("coupled_gains") / "gains.json"
+    path.write_text(json.dumps(bundled_schedule([45.0, 50.0, 55.0], ALT, "shampo_coupled")))
+    return path
+
+
 def fly(gains, log_dir, *extra, timeout_s=240.0):
     cmd = [sys.executable, "-m", "hale_sitl.cli", "fly", "--fast", "--gains", str(gains), "--log-dir", str(log_dir),
            *extra]
@@ -165,14 +173,15 @@ def test_small_sideslip_follows_the_linear_closed_loop_of_respond(gains, tmp_pat
         assert scale > 0 and np.max(np.abs(y - lin[name])) < rel * scale, name
 
 
-def test_rigid_feedback_destabilises_the_flexible_aircraft(gains, tmp_path):
-    """Through MAVLink the quasi-rigid design grows the ~67 rad/s torsion oscillation
-    (the rate and frequency are checked against the sampled linear loop in
-    test_autopilot_control.py); here: it grows tenfold within 10 s, while full
-    feedback from the same start decays."""
+def test_rigid_feedback_destabilises_the_flexible_aircraft(coupled_gains, tmp_path):
+    """Through MAVLink, on shampo_coupled (pods off the elastic axis), the quasi-rigid design grows the
+    ~67 rad/s torsion oscillation (the rate and frequency are checked against the sampled linear loop in
+    test_autopilot_control.py); here: it grows tenfold within 10 s, while full feedback from the same
+    start decays."""
     amps = {}
     for fb in ("rigid", "full"):
-        res, p = fly(gains, tmp_path / fb, "--duration", "12", "--perturb", "v=0.5", "--no-gcs", "--feedback", fb)
+        res, p = fly(coupled_gains, tmp_path / fb, "--duration", "12", "--perturb", "v=0.5", "--no-gcs",
+                     "--feedback", fb, "--aircraft", "shampo_coupled")
         assert res["exit"] == 0, p.stderr[-3000:]
         d = read_truth(tmp_path / fb)
         t, tw = d["t"], d["tip_twist_rad"][:, 0]

@@ -22,7 +22,8 @@ from scipy.optimize import linear_sum_assignment
 
 from autopilot.schedule import GainSchedule, OperatingPoint, ScheduleError
 from hale_sitl import cli, cli_analyses
-from hale_sitl.analysis import lqr, schedule
+from hale_sitl.analysis import linear, lqr, schedule, trim
+from hale_sitl.environment.atmosphere import environment_vector
 from hale_sitl.model.aircraft import AircraftError, aircraft_fingerprint, load_aircraft, parse_aircraft
 from hale_sitl.model.layout import QUASI_RIGID_STATE_NAMES
 from hale_sitl.model.model import FlexibleAircraft
@@ -91,9 +92,33 @@ def test_rigid_gains_on_z_give_table6_rigid_body_feedback(saved, independent):
     _same_spectrum(lam, scipy.linalg.eigvals(A - B @ G_rb))
     # the same closed-loop matrix as lqr.table6's rigid-body feedback, to round-off
     assert np.max(np.abs(B @ (G_z @ T) - B @ t6.G_rigid_on_complete)) < 1e-12 * np.max(np.abs(B @ G_rb))
-    # the paper's point: the quasi-rigid design is stable on its own model, unstable on the flexible one
+    # the quasi-rigid design is stable on its own model (whether it destabilises the complete one is the
+    # aircraft's: the next test, on the aircraft where it does)
     assert np.all(scipy.linalg.eigvals(lq.A - lq.B @ G_O).real < 0)
-    assert np.max(lam.real) > 0.01
+
+
+def test_the_quasi_rigid_design_destabilises_the_coupled_aircraft(fa_coupled):
+    """The paper's conclusion 5 on ``shampo_coupled`` (its pods off the elastic axis couple a ~67 rad/s
+    wing mode to the rigid body): the quasi-rigid LQR, stable on its own model, destabilises the complete
+    model; the complete model's LQR stabilises it. Riccati solutions from scipy here, on linear models
+    rebuilt here. (On the bundled aircraft, pods balanced, the quasi-rigid gains leave the complete model
+    stable: docs/validation.md; a prediction, not tested as a number.)"""
+    fa = fa_coupled
+    env = environment_vector(ALT)
+    tq = trim.trim_quasi_rigid(fa, 50.0, env)
+    tc = trim.trim_complete(fa, 50.0, env, guess=tq)
+    lc, lq = linear.linearize_complete(fa, tc), linear.linearize_quasi_rigid(fa, tq)
+    R = lqr.bryson(lc.input_names, inputs=True)
+    T = lqr.physical_map(fa, tc.x0)
+    Qx = T.T @ lqr.bryson(lqr.physical_names(fa)) @ T
+    K = scipy.linalg.solve_continuous_are(lc.A, lc.B, 0.5 * (Qx + Qx.T), R)
+    G_full = np.linalg.solve(R, lc.B.T @ K)
+    Ko = scipy.linalg.solve_continuous_are(lq.A, lq.B, lqr.bryson(QUASI_RIGID_STATE_NAMES), R)
+    G_O = np.linalg.solve(R, lq.B.T @ Ko)
+    G_rb = G_O @ lqr.rigid_body_map(fa, tc.x0)
+    assert np.all(scipy.linalg.eigvals(lq.A - lq.B @ G_O).real < 0)
+    assert np.max(scipy.linalg.eigvals(lc.A - lc.B @ G_rb).real) > 0.01
+    assert np.max(scipy.linalg.eigvals(lc.A - lc.B @ G_full).real) < 0
 
 
 def test_gains_on_z_times_T_are_the_gains_on_x(saved, independent, fa):
@@ -395,8 +420,9 @@ def test_autopilot_schedule_imports_nothing_from_hale_sitl():
 # ------------------------------------------------------------ (g): CLI and cache
 def test_cli_design_speeds_writes_a_loadable_schedule(tmp_path):
     out = tmp_path / "gains.json"
+    # on shampo_coupled, where the quasi-rigid design destabilises the complete model (the last check)
     r = subprocess.run([sys.executable, "-m", "hale_sitl.cli", "design", "--speeds", "50,45", "--out", str(out),
-                        "--modes", "2,2"], capture_output=True, text=True, timeout=300)
+                        "--modes", "2,2", "--aircraft", "shampo_coupled"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     gs = GainSchedule.load(out)
     assert list(gs.speeds_m_s) == [45.0, 50.0] and gs.altitude_m == ALT
