@@ -39,6 +39,9 @@ module fixture, built once in each worker that runs a test of the module; split,
 SITL = [sys.executable, "-m", "hale_sitl.cli"]
 DASK = str(Path(sys.executable).with_name("dask"))
 AMPLITUDES = [1.0, 4.0, 7.0]
+TIP_BOUND_M = 2.0
+"""The sweep's tip-deflection bound: above the trim's 1.25 m (the bundled aircraft at 50 m/s, 18 km) plus
+what a 1 m/s gust adds, below what a 7 m/s gust adds, so that it splits the sweep."""
 
 CAMPAIGN = f"""
 name = "test_sweep"
@@ -62,7 +65,7 @@ sigma_m_s = 1.0
 start_s = 0.2
 
 [scenario.criteria]
-tip_deflection_max_m = 2.9
+tip_deflection_max_m = {TIP_BOUND_M}
 root_bending_moment_max_nm = 90000.0
 
 [grid]
@@ -72,6 +75,16 @@ root_bending_moment_max_nm = 90000.0
 "turbulence.sigma_m_s" = {{ uniform = [0.2, 2.0] }}
 """
 N_CASES = len(AMPLITUDES) * 2
+
+
+def trim_tip_deflection_m() -> float:
+    """|tip deflection| of the bundled aircraft's complete-model trim at 50 m/s, 18 km [m]."""
+    from hale_sitl.analysis.trim import trim_complete
+    from hale_sitl.environment.atmosphere import environment_vector
+    from hale_sitl.model.model import FlexibleAircraft
+
+    fa = FlexibleAircraft.from_file()
+    return abs(fa.tip_values(trim_complete(fa, 50.0, environment_vector(18000.0)).x0)["tip_deflection_r_m"])
 
 
 def _env():
@@ -191,14 +204,16 @@ def test_serial_campaign_rows_measure_the_flights(serial):
     # (means over the two draws; turbulence of sigma <= 2 m/s moves it far less than 2 m/s of gust)
     by_amp = [np.mean([r["tip_deflection_max_m"] for r in rows if r["gust[0].amplitude_m_s"] == a]) for a in AMPLITUDES]
     assert all(b > a for a, b in zip(by_amp, by_amp[1:])), by_amp
-    # trim tip deflection 1.85 m (docs/scenarios.md): a gust only adds to it
-    assert min(by_amp) > 1.8
+    # a gust only adds to the trim's tip deflection (the complete model's level trim at 50 m/s, 18 km: the
+    # static equilibrium, solved apart from the flights)
+    tip0 = trim_tip_deflection_m()
+    assert 1.0 < tip0 < min(by_amp)
     # RMS about the trim is below the peak excursion about it, and positive
     for r in rows:
-        assert 0 < r["tip_deflection_rms_m"] < r["tip_deflection_max_m"] - 1.8
+        assert 0 < r["tip_deflection_rms_m"] < r["tip_deflection_max_m"] - tip0
     # pass/fail is the bound: the columns agree with the measured values and the bound of the file
     for r in rows:
-        assert r["pass.tip_deflection_max_m"] == (r["tip_deflection_max_m"] <= 2.9)
+        assert r["pass.tip_deflection_max_m"] == (r["tip_deflection_max_m"] <= TIP_BOUND_M)
         assert r["passed"] == (r["pass.tip_deflection_max_m"] and r["pass.root_bending_moment_max_nm"])
     assert {r["passed"] for r in rows} == {True, False}, "the bound should split this sweep"
 
@@ -235,8 +250,8 @@ def test_report_lists_the_worst_cases_with_their_replay_commands(serial):
         assert f"]({png})" in text
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rows = _rows(out)
-    bounds = {"tip_deflection_max_m": 2.9, "root_bending_moment_max_nm": 90000.0}
-    ratio = {r["case"]: max(r["tip_deflection_max_m"] / 2.9, r["root_bending_moment_max_nm"] / 9e4) for r in rows}
+    bounds = {"tip_deflection_max_m": TIP_BOUND_M, "root_bending_moment_max_nm": 90000.0}
+    ratio = {r["case"]: max(r["tip_deflection_max_m"] / TIP_BOUND_M, r["root_bending_moment_max_nm"] / 9e4) for r in rows}
     worst = max(ratio, key=ratio.get)
     assert severity(rows[worst], bounds) == ratio[worst]
     lines = [ln for ln in text.splitlines() if "--from-campaign" in ln]
@@ -369,8 +384,10 @@ def test_resume_after_a_killed_campaign_runs_only_the_missing_cases(tmp_path):
 
 def test_a_crash_and_a_divergence_are_rows_and_the_campaign_goes_on(tmp_path, capsys):
     """Batch (the plant alone): at 8 m/s the trim needs 88 deg of pitch and the plant refuses to start
-    (an exception: outcome error); a 60 m/s gust at 50 m/s bends the tip past the divergence check
-    (0.4 half-span = 14.66 m: outcome diverged, with the metrics up to there)."""
+    (an exception: outcome error); at 160 m/s, 87 % of the trim limit at 18 km (185 m/s, docs/model.md),
+    the wing's static aeroelastic response already bends the trim's tip some 12 m (1.25 m at 50 m/s) and
+    a 60 m/s gust takes it past the divergence check (0.4 half-span = 14.66 m: outcome diverged, with the
+    metrics up to there).  (At 50 m/s the bundled aircraft rides that gust out, 14.5 m at the tip.)"""
     from hale_sitl.cli import main
 
     f = tmp_path / "div.toml"
@@ -384,7 +401,7 @@ gradient_m = 25.0
 amplitude_m_s = 60.0
 start_s = 0.5
 [grid]
-"flight.speed_m_s" = [8.0, 50.0]
+"flight.speed_m_s" = [8.0, 160.0]
 ''')
     assert main(["campaign", str(f), "--out", str(tmp_path / "out"), "--serial"]) == 1  # a case raised
     crash, div = _rows(tmp_path / "out")

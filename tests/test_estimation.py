@@ -108,12 +108,26 @@ def test_compiled_wing_sensor_kernel_equals_the_numpy_equations(fa):
 
 
 def test_strain_gauge_is_the_root_bending_moment_of_the_elastic_message(fa):
+    """The root strain gauge reads the ELASTIC message's root bending moment EI(0) U''(0) q through the
+    sensor's first-order low-pass (its bandwidth in the aircraft file), sampled as the plant runs it:
+    lp_k = lp_k-1 + (1 - exp(-2 pi f dt)) (M_k - lp_k-1).  The recurrence is applied here to the
+    unfiltered moments; while the wing is still moving (0.2 s after a 2 m/s vertical gust) the lag
+    tau dM/dt of the filter is a fraction of a per cent of M."""
     plant = make_plant(PlantConfig(perturb_velocity={"w": 2.0}, sensors=SensorConfig(noise=False)), fa=fa)
-    names = plant.sensors.wing_set.names
+    ws = plant.sensors.wing_set
+    names = ws.names
+    dt = 1.0 / plant.config.sensor_rate_hz
+    out = plant.output
+    lp = {side: getattr(out.elastic, f"root_bending_moment_{side}_nm") for side in "rl"}
     for _ in range(50):
         out = plant.step()
-    assert out.wing[names.index("strain_root_r")] == pytest.approx(out.elastic.root_bending_moment_r_nm, rel=2e-3)
-    assert out.wing[names.index("strain_root_l")] == pytest.approx(out.elastic.root_bending_moment_l_nm, rel=2e-3)
+        for side in "rl":
+            a = -math.expm1(-2.0 * math.pi * ws.bandwidth_hz[names.index(f"strain_root_{side}")] * dt)
+            lp[side] += a * (getattr(out.elastic, f"root_bending_moment_{side}_nm") - lp[side])
+    for side in "rl":
+        m = getattr(out.elastic, f"root_bending_moment_{side}_nm")
+        assert out.wing[names.index(f"strain_root_{side}")] == pytest.approx(lp[side], rel=1e-9)
+        assert lp[side] == pytest.approx(m, rel=0.02)  # the lag: under 2 % here
 
 
 def test_wingsens_message_round_trip_and_bad_counts():

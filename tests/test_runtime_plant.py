@@ -337,10 +337,12 @@ def test_cli_perturb_errors_are_one_line(tmp_path, text, needle):
 
 
 def test_cli_divergence_exits_2_says_why_and_keeps_the_logs(tmp_path):
-    # a roll rate of 3 rad/s at t = 0 twists the wing tip past the model's 30 deg at once
-    r = run_cli("--batch", "--duration", "5", "--no-noise", "--log-dir", str(tmp_path), "--perturb", "p=3")
+    # a pitch rate of 10 rad/s at t = 0 carries the pitch past the Euler-angle singularity (85 deg) before
+    # the short period arrests it: even decaying at that mode's rate (sigma = 3.4 1/s, the quasi-rigid short
+    # period at 50 m/s, -3.4 +- 2.5i in docs/validation.md) it turns the aircraft by q0 / sigma = 2.9 rad
+    r = run_cli("--batch", "--duration", "5", "--no-noise", "--log-dir", str(tmp_path), "--perturb", "q=10")
     assert r.returncode == 2
-    assert "divergence at t = " in r.stderr and "Traceback" not in r.stderr
+    assert "divergence at t = " in r.stderr and "pitch" in r.stderr and "Traceback" not in r.stderr
     summary = json.loads((tmp_path / "plant-summary.json").read_text())
     assert summary["exit"] == 2 and summary["stopped_by"].startswith("divergence at t = "), summary
     truth = read_truth(tmp_path)

@@ -22,13 +22,16 @@ from hale_sitl.runtime.recorder import read_truth
 REFERENCE_COMMIT = "52f4950a1fee6e521df7d62c49473f17f85b7e7e"
 """main before issue 9's compiled periods and kernel passes."""
 ROOT = Path(__file__).resolve().parents[1]
+AIRCRAFT = ROOT / "hale_sitl" / "data" / "shampo_coupled.toml"
+"""The reference commit's bundled aircraft (its shampo.toml, shipped here as shampo_coupled), given to both
+trees by path: the comparison flies like with like whatever the bundled default is."""
 
 FLIGHT = """
 import sys
 import numpy as np
 from hale_sitl.runtime.plant import PlantConfig, make_plant
 cfg = PlantConfig(seed=11, perturb_velocity={"w": 1.5, "p": 0.05, "r": -0.02}, wind_ned_m_s=(2.0, -1.0, 0.3))
-plant = make_plant(cfg, log_dir=sys.argv[1])
+plant = make_plant(cfg, log_dir=sys.argv[1], aircraft_path=sys.argv[2])
 c = plant.trim_command.copy()
 c[4] += 0.05
 plant.step(c)
@@ -58,10 +61,10 @@ def test_truth_log_is_the_reference_commits_bit_for_bit(tmp_path):
     ref_dir = tmp_path / "ref_log"
     ref_dir.mkdir()
     env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_CACHE_DIR=str(tmp_path / "numba_cache"))
-    subprocess.run([sys.executable, "-c", FLIGHT, str(ref_dir)], env=env, check=True, timeout=900, cwd=tree)
+    subprocess.run([sys.executable, "-c", FLIGHT, str(ref_dir), str(AIRCRAFT)], env=env, check=True, timeout=900, cwd=tree)
     new_dir = tmp_path / "new_log"
     new_dir.mkdir()
-    subprocess.run([sys.executable, "-c", FLIGHT, str(new_dir)], check=True, timeout=900, cwd=ROOT)
+    subprocess.run([sys.executable, "-c", FLIGHT, str(new_dir), str(AIRCRAFT)], check=True, timeout=900, cwd=ROOT)
     a, b = read_truth(ref_dir), read_truth(new_dir)
     assert a.keys() == b.keys() and a["t"].size == 1 + 2 * 501
     for k in a:

@@ -449,6 +449,11 @@ def _bundled_name(path) -> str | None:
     return name if resources.files("hale_sitl.data").joinpath(name).is_file() else None
 
 
+def is_bundled_name(name) -> bool:
+    """``"shampo_coupled"``: a bare name of a bundled aircraft (no file of that name here)."""
+    return _bundled_name(name) is not None
+
+
 def aircraft_source_exists(path) -> bool:
     """An aircraft file there, or a bundled aircraft of that name (for the CLIs' up-front checks)."""
     return Path(path).is_file() or _bundled_name(path) is not None

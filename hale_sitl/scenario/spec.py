@@ -16,6 +16,7 @@ from pathlib import Path
 
 from hale_sitl.environment.dryden import SEVERITY_PROBABILITY
 from hale_sitl.environment.disturbances import GUST_KINDS
+from hale_sitl.model.aircraft import is_bundled_name
 from hale_sitl.runtime.actuators import FAULT_KINDS
 from hale_sitl.runtime.faults import SENSOR_CHANNELS, SENSOR_FAULT_KINDS
 
@@ -308,9 +309,10 @@ def parse_scenario(data: dict, file: str = "<scenario>") -> Scenario:
         p = Path(aircraft_file)
         if not p.is_absolute():
             p = Path(file).parent / p
-        if not p.is_file():
-            ac.fail("file", f"no such file {str(p)!r}")
-        aircraft_file = str(p)
+        if p.is_file():
+            aircraft_file = str(p)
+        elif not is_bundled_name(aircraft_file):  # a bundled aircraft by name ("shampo_coupled") stays a name
+            ac.fail("file", f"no such file {str(p)!r} (nor a bundled aircraft of that name)")
     modes = ac.raw("modes", [2, 2])
     if (not isinstance(modes, list) or len(modes) != 2 or any(isinstance(m, bool) or not isinstance(m, int)
                                                               for m in modes)
