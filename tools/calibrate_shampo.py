@@ -75,6 +75,13 @@ PAIR_TOL = 0.045
 STABLE_RE = 0.02
 V_MARGIN = 66.0
 AERO_MODEL = "paper"
+STRUCTURAL_DAMPING_S = 2.2e-4
+"""Structural damping D = c K [s]: 1 % of critical (g = 0.02, the customary assumption of flutter analyses
+without measured data) at the second torsion, ~90 rad/s, the fastest mode of the paper's model;
+zeta_i = c omega_i / 2 is less at the slower modes (0.6 % at the first torsion, 52 rad/s, 0.04 % at the
+first bending).  The paper has none.  Without it the second torsion keeps only its aerodynamic damping,
+0.08-0.15 % of critical at 50 m/s, and the bundled autopilot's elevator, rate-limited by its servo, pumps
+it into a limit cycle after the paper's 20 m/s sideslip (docs/model.md, "Structural damping")."""
 OMEGA_ELASTIC = 5.0  # rad/s: the complete model's roots above this are the elastic ones (rigid modes are slower)
 ROT_X, ROT_Z = -0.2484, 5.15  # Eq. (42)
 
@@ -296,7 +303,7 @@ def aircraft_dict(p, mu, EI, GJ, Cm_tail=0.0):
         "wing": {
             "half_length_m": HALF, "dihedral_rotation_deg": ROT_X, "sweep_rotation_deg": ROT_Z,
             "aileron_y_m": [0.6 * HALF, 0.95 * HALF], "aileron_max": 0.3, "n_strips": 24,
-            "stiffness_damping_s": 0.0, "stations": st,
+            "stiffness_damping_s": STRUCTURAL_DAMPING_S, "stations": st,
         },
         "engine": [{"pair": j + 1, "position_m": [p["engine_x"], y, p["engine_z"]], "mass_kg": float(mu[1]),
                     "max_thrust_N": 250.0} for j, y in enumerate(ENGINE_Y)],
@@ -610,6 +617,7 @@ def main(argv=None):
         "The paper (Tuzcu et al. 2007) publishes no distributions: these are invented, physically plausible",
         "values calibrated to Eqs. (42), (46), (47) and Tables 1, 2, 5, with the design requirements of issue 11",
         "(torsion roots of the complete model near the restrained ones, elastic roots stable to 66 m/s at 18 km).",
+        "Structural damping c = 2.2e-4 s (1 % of critical at the second torsion; the paper has none): docs/model.md.",
         "Assumptions and residuals: docs/calibration.md. Units SI; frames in docs/aircraft_format.md.",
     ]
     write_toml(out["dict"], args.out, header)
