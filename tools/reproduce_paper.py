@@ -62,15 +62,16 @@ class Ledger:
 
 def _summary_rows(text: str) -> dict:
     """group -> [numbers, within 5 %, 10 %, 25 %] from the summary table of a validation.md."""
-    out, on = {}, False
+    out, on, in_table = {}, False, False
     for line in text.splitlines():
         if line.startswith("## Summary"):
             on = True
-        elif on and line.startswith("## "):
-            break
-        elif on and line.startswith("| ") and not line.startswith("| group") and "---" not in line:
+        elif on and (line.startswith("## ") or (in_table and not line.startswith("|"))):
+            break  # the first table only: a before/after table may follow it
+        elif on and line.startswith("|"):
+            in_table = True
             cells = [c.strip() for c in line.strip("|").split("|")]
-            if len(cells) == 5:
+            if len(cells) == 5 and cells[0] != "group" and "---" not in line:
                 out[cells[0]] = cells[1:]
     return out
 
