@@ -158,7 +158,13 @@ def main(argv=None):
     out += ["## Table 5: restrained eigenvalues (each appears twice: right and left half-wing)", "",
             "| V [m/s] | paper | ours |", "|---|---|---|"] + rest_rows
     out += ["", "Modes in order: first bending (heavily damped by the air; overdamped at 60 m/s in the paper,",
-            "at 50 and 60 m/s here), second bending, first torsion, second torsion.", ""]
+            "at 50 and 60 m/s here), second bending, first torsion, second torsion."]
+    c_s = fa.aircraft.wing.stiffness_damping_s
+    if c_s:
+        out += [f"Ours include the structural damping c = {c_s:g} s (zeta = c omega / 2: {50 * c_s * 51.7:.2f} % at "
+                f"the first torsion, {50 * c_s * 88.1:.2f} % at the second); the paper's model has none, so its torsion "
+                "roots' real parts are the air's alone (the fit was of the model without it)."]
+    out += [""]
     # -- why Tables 1 and 2 were lost by the first candidate and what restored them
     wing_area = 2 * np.trapezoid(st.chord_m, st.y_m)
     c_mean = wing_area / (2 * ac.wing.half_length_m)
@@ -250,7 +256,11 @@ def main(argv=None):
             + ", ".join(f"{y:g}" for y in cal.ENGINE_Y) + " m, 250 N maximum thrust each; aileron over 60–95 % of",
             "the half-span, |δ̂a| ≤ 0.3; tailplane C_Lα = 4.5 /rad, C_D0 = 0.01, |δ̂e| ≤ 0.6; fin 3.2 m tall with the",
             "tailplane's chord, C_Lα = 3.5 /rad, |δ̂r| ≤ 0.5; the fin sits 1.6 m above the tailplane, the tail",
-            "group's mass 0.5 m above it; no structural damping (as the paper); "
+            "group's mass 0.5 m above it; "
+            + ("no structural damping (as the paper); " if fa.aircraft.wing.stiffness_damping_s == 0 else
+               f"structural damping D = c K with c = {fa.aircraft.wing.stiffness_damping_s:g} s, 1 % of critical at the "
+               "second torsion (the paper has none; added after the fit, which was of the undamped model; "
+               "docs/model.md, \"Structural damping\"); ")
             + ("uniform section aerodynamics along the span except the section's zero-incidence lift, which falls "
                "linearly to the tip by C_Lα times the washout (geometric twist); the tailplane's zero-incidence lift "
                "is C_Lα times its rigging incidence (no downwash at the tail in strip aerodynamics);"
