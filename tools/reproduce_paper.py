@@ -76,6 +76,24 @@ def _summary_rows(text: str) -> dict:
     return out
 
 
+def _read_before(path: str) -> str:
+    """An earlier validation.md: a file, or REV:path (git)."""
+    if not Path(path).exists() and ":" in path:  # REV:path, an earlier committed version
+        return subprocess.run(["git", "-C", str(ROOT), "show", path], capture_output=True, text=True,
+                              check=True).stdout
+    return Path(path).read_text()
+
+
+def _verdicts(text: str) -> list[tuple[bool, str]]:
+    """(holds, why) per conclusion, in the paper's order, from the conclusions list of a validation.md."""
+    out = []
+    for line in text.splitlines():
+        for tag, ok in (("- **holds**: ", True), ("- **does not hold**: ", False)):
+            if line.startswith(tag):
+                out.append((ok, line.split(" — ", 1)[1].rstrip(".") if " — " in line else ""))
+    return out
+
+
 def _pct(r):
     return "inf" if not np.isfinite(r) else f"{100 * r:.1f} %"
 
@@ -422,6 +440,32 @@ def main(argv=None) -> int:
                          "says where it ended); why, and what would flutter: docs/model.md, 'The flutter mechanism'"))
     for text, ok, why in verdicts:
         md.append(f"- **{'holds' if ok else 'does not hold'}**: {text}. — {why}.")
+    p18 = [p for p in pts if abs(p.altitude_m - 18000.0) < 1.0]
+    if p18:
+        ms = p18[0].complete
+        if ms.result is not None:
+            v18 = ms.result.speed_m_s
+            md.append(f"\nFlutter margin at 18 km: the complete model flutters at {v18:.1f} m/s, "
+                      f"{100 * (v18 / 60.0 - 1):+.0f} % over the paper's fastest case (60 m/s).")
+        else:
+            md.append(f"\nFlutter margin at 18 km: no complete-model flutter up to {ms.searched_to_m_s:.1f} m/s "
+                      f"({ms.stopped_by}), so the margin over the paper's fastest case (60 m/s) is at least "
+                      f"{100 * (ms.searched_to_m_s / 60.0 - 1):.0f} %.")
+    if a.before:
+        md.append("\nThe same conclusions on the aircraft of the earlier documents (`--before`; their own "
+                  "numbers, as they were generated):\n")
+        bv = [_verdicts(_read_before(path)) for path in a.before]
+        md.append("| conclusion | this aircraft | " + " | ".join(f"`{path}`" for path in a.before)
+                  + " |\n|---|---|" + "---|" * len(a.before))
+        word = {True: "holds", False: "does not hold"}
+        for k, (text, ok, why) in enumerate(verdicts):
+            cells = [word[b[k][0]] if k < len(b) else "-" for b in bv]
+            md.append(f"| {k + 1}. {text[:70]}... | {word[ok]} | " + " | ".join(cells) + " |")
+        for j, path in enumerate(a.before):
+            for k, (text, ok, why) in enumerate(verdicts):
+                if k < len(bv[j]) and bv[j][k][0] != ok:
+                    md.append(f"\n- conclusion {k + 1} {word[bv[j][k][0]]} on `{path}` and {word[ok]} here; "
+                              f"there: {bv[j][k][1]}.")
 
     # -------- summary
     md.append("\n## Summary\n")
@@ -444,11 +488,7 @@ def main(argv=None) -> int:
 
         befores, labels = [], []
         for k, path in enumerate(a.before):
-            if not Path(path).exists() and ":" in path:  # REV:path, an earlier committed version
-                before_text = subprocess.run(["git", "-C", str(ROOT), "show", path], capture_output=True, text=True,
-                                             check=True).stdout
-            else:
-                before_text = Path(path).read_text()
+            before_text = _read_before(path)
             befores.append(_summary_rows(before_text))
             m = re.search(r"\(commit (\w+), ([\d-]+)\), aircraft \"([^\"]*)\" \(([^)]*)\)", before_text)
             labels.append(f"({chr(97 + k)}) `{path}` as generated at commit {m.group(1)} of {m.group(2)}, "
