@@ -195,6 +195,10 @@ def main(argv=None) -> int:
                   "touch Table 3 without fitting its numbers: the complete model's torsion roots within 4.5 % of the "
                   "restrained ones at 50 m/s, and every elastic root of the complete model stable (Re < -0.02 1/s) "
                   "at 40, 50, 60 and 66 m/s (docs/calibration.md).")
+    c_s = fa.aircraft.wing.stiffness_damping_s
+    if c_s:
+        md.append(f" The aircraft has structural damping D = c K, c = {c_s:g} s, which the paper's model has not: the "
+                  "real parts of the elastic roots (Tables 3 and 5) include it (docs/model.md, \"Structural damping\").")
     md.append(" The aircraft data are still being calibrated, so these numbers move with it.\n")
 
     # -------- Eq. 42
