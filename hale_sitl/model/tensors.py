@@ -192,26 +192,39 @@ def _skew(a: np.ndarray) -> np.ndarray:
 
 
 def _point_velocity_maps(ac: Aircraft, shapes: ModeShapes, pts: MassPoints, layout: StateLayout, q: np.ndarray):
-    """A_k with v_bar_k = A_k V for every mass point, Eq. (5); q = [q_r, q_l]."""
-    C = {RIGHT: ac.C_r, LEFT: ac.C_l, BODY: np.eye(3)}
+    """A_k with v_bar_k = A_k V for every mass point, Eq. (5); q = [q_r, q_l].
+
+    All points at once (this runs 15 times per model build: ~1,000 points each; point by point it
+    was a third of `hale-sitl analyze`'s start-up): the same products as one point at a time, so
+    the same numbers bit for bit."""
     nb = layout.nb
-    U = shapes.bending(pts.r[:, 1]) if nb else np.zeros((len(pts.m), 0))
-    Psi = shapes.torsion(pts.r[:, 1]) if layout.nt else np.zeros((len(pts.m), 0))
-    A = np.zeros((len(pts.m), 3, layout.n_velocity))
-    for k, (c, r) in enumerate(zip(pts.component, pts.r)):
-        Ci = C[int(c)]
-        A[k, :, layout.V_v] = Ci
-        if c == BODY:
-            A[k, :, layout.V_omega] = -_skew(r)
-            continue
-        qs = q[:nb] if c == RIGHT else q[nb:]
-        ru = r + np.array([0.0, 0.0, U[k] @ qs])
-        A[k, :, layout.V_omega] = -_skew(ru) @ Ci  # (r + u)~^T C_i omega
-        s_blk = layout.V_s_r if c == RIGHT else layout.V_s_l
-        e_blk = layout.V_eta_r if c == RIGHT else layout.V_eta_l
-        A[k, 2, s_blk] = U[k]  # U_i s_i, bending along z_i
-        sign = 1.0 if c == RIGHT else LEFT_TORSION_SIGN
-        A[k, :, e_blk] = np.outer([r[2], 0.0, -r[0]], sign * Psi[k])  # r~^T Psi eta: e_y x r
+    n = len(pts.m)
+    comp = np.asarray(pts.component, int)
+    r = np.asarray(pts.r, float)
+    right, left, body = comp == RIGHT, comp == LEFT, comp == BODY
+    U = shapes.bending(r[:, 1]) if nb else np.zeros((n, 0))
+    Psi = shapes.torsion(r[:, 1]) if layout.nt else np.zeros((n, 0))
+    C = np.empty((n, 3, 3))
+    C[right], C[left], C[body] = ac.C_r, ac.C_l, np.eye(3)
+    ru = r.copy()  # r + u: the bending displacement along z_i of each wing point
+    # one dot product per point (a stacked matmul: the same sums as U[k] @ q_i; a matrix-vector
+    # product rounds differently)
+    ru[right, 2] = r[right, 2] + np.matmul(U[right][:, None, :], q[:nb])[:, 0]
+    ru[left, 2] = r[left, 2] + np.matmul(U[left][:, None, :], q[nb:])[:, 0]
+    S = np.zeros((n, 3, 3))  # -(r + u)~, the skew matrices of every point
+    S[:, 0, 1], S[:, 0, 2] = ru[:, 2], -ru[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = -ru[:, 2], ru[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = ru[:, 1], -ru[:, 0]
+    A = np.zeros((n, 3, layout.n_velocity))
+    A[:, :, layout.V_v] = C
+    A[body, :, layout.V_omega] = S[body]
+    wing = ~body
+    A[wing, :, layout.V_omega] = S[wing] @ C[wing]  # (r + u)~^T C_i omega
+    A[right, 2, layout.V_s_r] = U[right]  # U_i s_i, bending along z_i
+    A[left, 2, layout.V_s_l] = U[left]
+    e_y_cross_r = np.stack([r[:, 2], np.zeros(n), -r[:, 0]], axis=1)  # r~^T Psi eta: e_y x r
+    A[right, :, layout.V_eta_r] = e_y_cross_r[right, :, None] * Psi[right, None, :]
+    A[left, :, layout.V_eta_l] = e_y_cross_r[left, :, None] * (LEFT_TORSION_SIGN * Psi[left])[:, None, :]
     return A
 
 
