@@ -12,10 +12,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .model.aircraft import modes_problem
+
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
-MAX_BENDING_MODES = 8
-MAX_TORSION_MODES = 20
 
 
 def parse_modes(text: str) -> tuple[int, int]:
@@ -28,14 +28,6 @@ def parse_modes(text: str) -> tuple[int, int]:
     if problem:
         raise argparse.ArgumentTypeError(problem)
     return nb, nt
-
-
-def modes_problem(nb: int, nt: int) -> str | None:
-    """Why ``nb`` bending and ``nt`` torsion modes are not a model, or None."""
-    if not (1 <= nb <= MAX_BENDING_MODES and 0 <= nt <= MAX_TORSION_MODES):
-        return (f"1..{MAX_BENDING_MODES} bending and 0..{MAX_TORSION_MODES} torsion modes (the equations "
-                f"need at least one bending mode; got {nb},{nt})")
-    return None
 
 
 def add_aircraft_args(p: argparse.ArgumentParser) -> None:

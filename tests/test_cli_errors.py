@@ -20,11 +20,11 @@ AUTOPILOT = [sys.executable, "-m", "autopilot.main"]
 CASES = [
     (SITL, "analyze --speed nan", "--speed"),
     (SITL, "analyze --speed 400", "Mach 1.36"),
-    (SITL, "analyze --modes 0,0", "bending"),
+    (SITL, "analyze --modes 0,0", "at least one elastic mode"),
     (SITL, "design --modes 2", "--modes"),
-    (SITL, "design --n-bending 0", "--n-bending"),  # the deprecated spelling, checked as --modes
+    (SITL, "design --n-bending 9", "--n-bending"),  # the deprecated spelling, checked as --modes
     (SITL, "flutter --modes 9,2", "bending"),
-    (SITL, "plant --modes 0,2", "bending"),
+    (SITL, "plant --modes 9,2", "bending"),
     (SITL, "fly --modes 2,21", "torsion"),
     (SITL, "analyze --aircraft missing.toml", "missing.toml"),
     (SITL, "design --speed -5", "--speed"),

@@ -98,11 +98,30 @@ BAD = [
     ("duration_s = 10.0\n[criteria]\nexpect = \"maybe\"\n", "criteria.expect: 'maybe' is not one of"),
     ("duration_s = 10.0\n[criteria.recovery_band]\nroll_deg = 1.0\n", "criteria.recovery_band.roll_deg: unknown key"),
     ("duration_s = 10.0\n[aircraft]\nfile = \"nowhere.toml\"\n", "aircraft.file: no such file"),
+    ("duration_s = 10.0\n[aircraft]\nmodes = [0, 0]\n", "aircraft.modes: must be [bending, torsion] per half-wing: "
+     "0..8 bending and 0..20 torsion modes, at least one elastic mode"),
+    ("duration_s = 10.0\n[aircraft]\nmodes = [2, true]\n", "aircraft.modes: must be [bending, torsion] per half-wing, two "),
     ("duration_s = [1\n", "not valid TOML"),
     ("duration_s = 10.0\n[[setpoint]]\nat_s = 2.0\naltitude_m = 18100.0\nmode = \"LOITER\"\n",
      "setpoint[0].at_s: give exactly one of altitude_m, airspeed_m_s, mode"),
     ("duration_s = 10.0\n[[setpoint]]\nat_s = 2.0\nmode = \"WARP\"\n", "setpoint[0].mode: unknown flight mode"),
 ]
+
+
+def test_the_mode_counts_follow_one_rule_in_files_and_on_the_command_line(tmp_path):
+    """A wing stiff in bending (0 bending modes, torsion only) is a model in a scenario file and on
+    every CLI alike (it trims, linearises and flies: tests/test_complex_step_dtype.py); no elastic
+    mode at all is refused by both with the same words."""
+    import argparse
+
+    from hale_sitl.cli_common import parse_modes
+
+    p = tmp_path / "torsion_only.toml"
+    p.write_text("duration_s = 10.0\n[aircraft]\nmodes = [0, 2]\n")
+    assert load_scenario(p).modes == (0, 2)
+    assert parse_modes("0,2") == (0, 2)
+    with pytest.raises(argparse.ArgumentTypeError, match="at least one elastic mode"):
+        parse_modes("0,0")
 
 
 @pytest.mark.parametrize("text, message", BAD, ids=[m.split(":")[0] for _, m in BAD])

@@ -449,6 +449,21 @@ def _bundled_name(path) -> str | None:
     return name if resources.files("hale_sitl.data").joinpath(name).is_file() else None
 
 
+MAX_BENDING_MODES = 8
+MAX_TORSION_MODES = 20
+
+
+def modes_problem(nb: int, nt: int) -> str | None:
+    """Why ``nb`` bending and ``nt`` torsion modes per half-wing are not a model, or None: the one rule
+    the CLIs' ``--modes`` and a scenario's ``[aircraft] modes`` share.  No bending mode is a model (a
+    wing stiff in bending, twisting in its torsion modes); no elastic mode at all is not (the elastic
+    equations would be empty: the rigid aircraft is the quasi-rigid model of ``analyze``)."""
+    if not (0 <= nb <= MAX_BENDING_MODES and 0 <= nt <= MAX_TORSION_MODES) or nb + nt < 1:
+        return (f"0..{MAX_BENDING_MODES} bending and 0..{MAX_TORSION_MODES} torsion modes, at least one "
+                f"elastic mode in all (got {nb},{nt})")
+    return None
+
+
 def is_bundled_name(name) -> bool:
     """``"shampo_coupled"``: a bare name of a bundled aircraft (no file of that name here)."""
     return _bundled_name(name) is not None

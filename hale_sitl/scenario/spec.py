@@ -16,7 +16,7 @@ from pathlib import Path
 
 from hale_sitl.environment.dryden import SEVERITY_PROBABILITY
 from hale_sitl.environment.disturbances import GUST_KINDS
-from hale_sitl.model.aircraft import is_bundled_name
+from hale_sitl.model.aircraft import is_bundled_name, modes_problem
 from hale_sitl.runtime.actuators import FAULT_KINDS
 from hale_sitl.runtime.faults import SENSOR_CHANNELS, SENSOR_FAULT_KINDS
 
@@ -314,10 +314,11 @@ def parse_scenario(data: dict, file: str = "<scenario>") -> Scenario:
         elif not is_bundled_name(aircraft_file):  # a bundled aircraft by name ("shampo_coupled") stays a name
             ac.fail("file", f"no such file {str(p)!r} (nor a bundled aircraft of that name)")
     modes = ac.raw("modes", [2, 2])
-    if (not isinstance(modes, list) or len(modes) != 2 or any(isinstance(m, bool) or not isinstance(m, int)
-                                                              for m in modes)
-            or not (0 <= modes[0] <= 8 and 0 <= modes[1] <= 20)):
-        ac.fail("modes", f"must be [bending, torsion] per half-wing, 0..8 and 0..20 (got {modes!r})")
+    if not isinstance(modes, list) or len(modes) != 2 or any(type(m) is not int for m in modes):
+        ac.fail("modes", f"must be [bending, torsion] per half-wing, two integers (got {modes!r})")
+    problem = modes_problem(*modes)
+    if problem:
+        ac.fail("modes", f"must be [bending, torsion] per half-wing: {problem}")
     ac.done()
 
     fl = top.table("flight")
