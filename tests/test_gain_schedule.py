@@ -48,6 +48,13 @@ def independent(fa, trim50):
     and both LQR gains from scipy's Riccati solver."""
     assert ALT == 18000.0  # the altitude of trim50
     tc, lc, lq = trim50.tc, trim50.lc, trim50.lq
+    T, G_full, G_O, G_rb = _riccati_gains(fa, tc, lc, lq)
+    return lc, lq, T, G_full, G_O, G_rb, lqr.table6(fa, lc, lq)
+
+
+def _riccati_gains(fa, tc, lc, lq):
+    """The physical map T and the LQR gains from scipy's Riccati solver on the given linear models:
+    complete, quasi-rigid, and the quasi-rigid gains acting on the complete model (Table 6)."""
     R = lqr.bryson(lc.input_names, inputs=True)
     T = lqr.physical_map(fa, tc.x0)
     Qx = T.T @ lqr.bryson(lqr.physical_names(fa)) @ T
@@ -55,8 +62,7 @@ def independent(fa, trim50):
     G_full = np.linalg.solve(R, lc.B.T @ K)
     Ko = scipy.linalg.solve_continuous_are(lq.A, lq.B, lqr.bryson(QUASI_RIGID_STATE_NAMES), R)
     G_O = np.linalg.solve(R, lq.B.T @ Ko)
-    G_rb = G_O @ lqr.rigid_body_map(fa, tc.x0)  # Table 6: quasi-rigid gains acting on the complete model
-    return lc, lq, T, G_full, G_O, G_rb, lqr.table6(fa, lc, lq)
+    return T, G_full, G_O, G_O @ lqr.rigid_body_map(fa, tc.x0)
 
 
 def _same_spectrum(a, b, rtol=1e-6):
@@ -108,14 +114,7 @@ def test_the_quasi_rigid_design_destabilises_the_coupled_aircraft(fa_coupled):
     tq = trim.trim_quasi_rigid(fa, 50.0, env)
     tc = trim.trim_complete(fa, 50.0, env, guess=tq)
     lc, lq = linear.linearize_complete(fa, tc), linear.linearize_quasi_rigid(fa, tq)
-    R = lqr.bryson(lc.input_names, inputs=True)
-    T = lqr.physical_map(fa, tc.x0)
-    Qx = T.T @ lqr.bryson(lqr.physical_names(fa)) @ T
-    K = scipy.linalg.solve_continuous_are(lc.A, lc.B, 0.5 * (Qx + Qx.T), R)
-    G_full = np.linalg.solve(R, lc.B.T @ K)
-    Ko = scipy.linalg.solve_continuous_are(lq.A, lq.B, lqr.bryson(QUASI_RIGID_STATE_NAMES), R)
-    G_O = np.linalg.solve(R, lq.B.T @ Ko)
-    G_rb = G_O @ lqr.rigid_body_map(fa, tc.x0)
+    _, G_full, G_O, G_rb = _riccati_gains(fa, tc, lc, lq)
     assert np.all(scipy.linalg.eigvals(lq.A - lq.B @ G_O).real < 0)
     assert np.max(scipy.linalg.eigvals(lc.A - lc.B @ G_rb).real) > 0.01
     assert np.max(scipy.linalg.eigvals(lc.A - lc.B @ G_full).real) < 0
