@@ -31,7 +31,7 @@ MAX_ALTITUDE_M = 80_000.0  # the ICAO table ends at 80 km geopotential (~81 km g
 
 # ICAO Doc 7488 (1993), Table D: the constants and, per layer, geopotential base height H_b [m],
 # base temperature T_b [K], lapse rate beta [K/m] and the tabulated base pressure p_b [Pa]
-G0_M_S2 = 9.80665
+G0_M_S2 = STANDARD_GRAVITY  # the ICAO table's g0 is standard gravity: one definition (hale_sitl.STANDARD_GRAVITY)
 R_AIR_J_KG_K = 287.05287
 KAPPA = 1.4
 SUTHERLAND_BETA_S = 1.458e-6  # [kg/(m s K^0.5)]
