@@ -166,6 +166,13 @@ class HilLink:
         """Packet counters of the link (received, sent, dropped_*)."""
         return self.transport.counters
 
+    def lockstep_spin(self, enabled: bool = True):
+        """Lockstep waits for the autopilot's answer poll before they block
+        (:class:`~hale_sitl.mavlink.transport.SpinWait`; the run loop asks for it in lockstep).
+        Returns the SpinWait, None when off (``HALE_SITL_SPIN_US=0``, a TCP link)."""
+        spin = getattr(self.transport, "lockstep_spin", None)
+        return spin(enabled) if spin is not None else None
+
     # ---------------------------------------------------------- sending
     def _send(self, msg, time_s: float) -> None:
         # the per-period messages with the precompiled framing (the same bytes as pymavlink's)

@@ -33,6 +33,7 @@ sent to one ground station never shows up as a gap (packet loss) at another.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import select
 import socket
@@ -144,6 +145,17 @@ class Transport:
         self.signing: LinkSigning | None = None
         """MAVLink 2 signing of this link (None: unsigned, see :meth:`set_signing_key`)."""
         self._signing_tick = 0.0
+        self.spin: SpinWait | None = None
+        """Spin-then-block receive (UDP; :class:`SpinWait`), None: block at once.  Set for a
+        lockstep link (:meth:`lockstep_spin`)."""
+
+    def lockstep_spin(self, enabled: bool = True) -> SpinWait | None:
+        """Poll before blocking in every receive wait (:class:`SpinWait`, budget
+        :data:`DEFAULT_SPIN_US` or ``HALE_SITL_SPIN_US``; 0 there: never), or not (``enabled``
+        False).  Returns the :class:`SpinWait` (None when off)."""
+        budget = _spin_budget_s() if enabled else 0.0
+        self.spin = SpinWait(budget) if budget > 0 else None
+        return self.spin
 
     def set_signing_key(self, key: bytes | None, initial_timestamp: int | None = None,
                         unsigned_allowed: frozenset | None = None) -> None:
@@ -363,20 +375,107 @@ class Transport:
         self.close()
 
 
-def _datagrams(sock, wait_s):
+def _spin_budget_s() -> float:
+    """:data:`SPIN_US` from ``HALE_SITL_SPIN_US`` (microseconds; 0 switches the spin off)."""
+    text = os.environ.get("HALE_SITL_SPIN_US", "").strip()
+    if not text:
+        return DEFAULT_SPIN_US * 1e-6
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"HALE_SITL_SPIN_US={text!r}: expected a number of microseconds (0: no spin)") from None
+    if not (value >= 0 and value <= 1e6):
+        raise ValueError(f"HALE_SITL_SPIN_US={text!r}: expected 0 .. 1000000 microseconds")
+    return value * 1e-6
+
+
+DEFAULT_SPIN_US = 1000.0
+"""Lockstep receive: how long a wait for the peer polls the socket before it blocks [us]
+(:class:`SpinWait`); ``HALE_SITL_SPIN_US`` overrides it, 0 switches the spin off."""
+SPIN_MISS_LIMIT = 8
+"""Consecutive waits outlasting the spin after which the spin pauses (the peer answers slower
+than the budget: real time, a paused or silent peer)."""
+SPIN_PROBE_EVERY = 64
+"""While paused, one wait in this many spins again (and a caught datagram resumes the spin)."""
+
+
+class SpinWait:
+    """Bounded spin-then-block receive of a lockstep link.
+
+    A blocking wait for the peer's answer costs a scheduler wake-up (tens of microseconds on a
+    VM, and on a busy machine the woken process may have to wait for a CPU); polling the
+    non-blocking socket for up to ``budget_s`` first finds an answer that comes within the budget
+    without one.  Each empty poll yields the CPU (``os.sched_yield``), so a peer runnable on the
+    same CPU goes first.  After :data:`SPIN_MISS_LIMIT` consecutive waits longer than the budget
+    the spin pauses (only one wait in :data:`SPIN_PROBE_EVERY` spins) until a spin catches a
+    datagram again: a peer that answers slower than the budget (real time, a silent peer) costs
+    no CPU.  Message content and order never depend on it: only when a datagram is read.
+    """
+
+    def __init__(self, budget_s: float) -> None:
+        if not (budget_s >= 0 and math.isfinite(budget_s)):
+            raise ValueError(f"spin budget must be a finite time >= 0 s (got {budget_s})")
+        self.budget_s = float(budget_s)
+        self.misses = 0
+        """Consecutive waits that outlasted the spin."""
+        self.caught = 0
+        """Datagrams the spin found (no blocking wait)."""
+        self.blocked = 0
+        """Waits that went on to block."""
+        self._paused = 0
+
+    def first(self, sock, wait_s: float):
+        """A datagram ``(data, address)`` that arrived within ``min(budget, wait_s)``, or None
+        (then the caller blocks for the rest of ``wait_s``); returns the time spent too."""
+        if self.budget_s <= 0:
+            return None, 0.0
+        if self.misses >= SPIN_MISS_LIMIT:
+            self._paused += 1
+            if self._paused % SPIN_PROBE_EVERY:
+                return None, 0.0
+        clock, recv, yield_cpu = time.perf_counter, sock.recvfrom, os.sched_yield
+        t0 = clock()
+        stop = t0 + min(self.budget_s, wait_s)
+        for _ in range(10**9):  # bounded by the budget
+            try:
+                got = recv(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                got = None
+            except ConnectionError:
+                continue
+            if got is not None:
+                self.misses = 0
+                self.caught += 1
+                return got, clock() - t0
+            now = clock()
+            if now >= stop:
+                break
+            yield_cpu()
+        self.misses += 1
+        self.blocked += 1
+        return None, clock() - t0
+
+
+def _datagrams(sock, wait_s, spin: SpinWait | None = None):
     """Up to READ_BATCH datagrams (data, address) waiting on a UDP socket.
 
     Waits at most ``wait_s`` for the first (``wait_s <= 0``: no wait, and no
-    ``select`` either: the socket is asked directly); an ICMP error from an
-    earlier send (port unreachable) is skipped, never raised.  Fewer than
-    READ_BATCH datagrams returned means the socket was found empty after them.
+    ``select`` either: the socket is asked directly); with ``spin`` it polls
+    the socket first (:class:`SpinWait`), then blocks for the rest.  An ICMP
+    error from an earlier send (port unreachable) is skipped, never raised.
+    Fewer than READ_BATCH datagrams returned means the socket was found empty
+    after them.
     """
-    if wait_s > 0:
-        ready, _, _ = select.select([sock], [], [], wait_s)
-        if not ready:
-            return []
     out = []
-    for _ in range(READ_BATCH):
+    if wait_s > 0:
+        got, spent = spin.first(sock, wait_s) if spin is not None else (None, 0.0)
+        if got is not None:
+            out.append(got)
+        else:
+            ready, _, _ = select.select([sock], [], [], max(wait_s - spent, 0.0))
+            if not ready:
+                return []
+    for _ in range(READ_BATCH - len(out)):
         try:
             out.append(sock.recvfrom(MAX_DATAGRAM))
         except (BlockingIOError, InterruptedError):
@@ -542,7 +641,7 @@ class UdpServerTransport(_UdpTransport):
                 if lane in ready:
                     chunks += [(self._parser, data, False, peer) for data, _ in _datagrams(lane, 0.0)]
         else:
-            got = _datagrams(self._sock, wait_s)
+            got = _datagrams(self._sock, wait_s, self.spin)
             self._read_drained = len(got) < READ_BATCH
             chunks += [(self._parser, data, False, addr) for data, addr in got]
         self._trim(time.monotonic())
@@ -594,7 +693,7 @@ class UdpClientTransport(_UdpTransport):
         self._parser = FrameParser(self.counters, light=self.light_messages)
 
     def _read(self, wait_s):
-        got = _datagrams(self._sock, wait_s)
+        got = _datagrams(self._sock, wait_s, self.spin)
         self._read_drained = len(got) < READ_BATCH
         return [(self._parser, data, False, self._remote) for data, addr in got if addr[1] == self._remote[1]]
 

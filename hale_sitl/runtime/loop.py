@@ -329,6 +329,9 @@ class RunLoop:
         dt = plant.dt
         n = int(round(duration_s / dt)) if math.isfinite(duration_s) else None
         if self.mode == "lockstep":
+            spin = getattr(self.hil, "lockstep_spin", None)
+            if spin is not None:  # poll for the answer before blocking (the transport's SpinWait)
+                spin(True)
             self.wait_for_autopilot()
         wall0 = time.monotonic()
         anchor_wall, anchor_k = wall0, 0
