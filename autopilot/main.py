@@ -397,10 +397,12 @@ class Autopilot:
         if self.flight.mode == modes.MANUAL:
             controls = self._manual(m)
         self.controls = controls
+        self._pace(t)
+        # the answer leaves first: what follows (the estimator's actuator model for the next
+        # period, the log) runs while the plant steps
+        self.hil.send_controls(fr.time_usec, controls, armed=self.flight.armed)
         if est is not None:
             est.applied(controls * self.controller.scale, m.airspeed_m_s)
-        self._pace(t)
-        self.hil.send_controls(fr.time_usec, controls, armed=self.flight.armed)
         self._n_steps += 1
         if self._n_steps % self.log_every:
             return

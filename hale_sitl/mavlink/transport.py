@@ -142,6 +142,7 @@ class Transport:
         self._packers: dict = {}  # peer -> MAVLink packer (own sequence number)
         self._recorded = False  # this send() call's packet already counted / logged
         self._coalesce: dict | None = None  # peer -> frames waiting for the end of a coalesced() block
+        self._tlog_pending: list = []  # (time_s, frame) sent in a coalesced() block, logged at its end
         self.signing: LinkSigning | None = None
         """MAVLink 2 signing of this link (None: unsigned, see :meth:`set_signing_key`)."""
         self._signing_tick = 0.0
@@ -232,7 +233,10 @@ class Transport:
         self._recorded = True
         self.counters.sent += 1
         if self.tlog is not None:
-            self.tlog.write(self.time_s, packet)
+            if self._coalesce is not None:  # logged once the block's datagram has left (same records)
+                self._tlog_pending.append((self.time_s, bytes(packet)))
+            else:
+                self.tlog.write(self.time_s, packet)
 
     def _emit(self, packet: bytes, peer) -> None:
         self._record(packet)
@@ -262,12 +266,17 @@ class Transport:
             yield self
             return
         self._coalesce = {}
+        self._tlog_pending = []
         try:
             yield self
         finally:
             pending, self._coalesce = self._coalesce, None
             for peer, chunks in pending.items():
                 self._send_to(b"".join(chunks), peer)
+            # the tlog records of the block after the datagram: off the receiver's critical path
+            logged, self._tlog_pending = self._tlog_pending, []
+            for t, packet in logged:
+                self.tlog.write(t, packet)
 
     def _targets(self, peer) -> list:
         """Peers a message for ``peer`` (None: all) goes to."""

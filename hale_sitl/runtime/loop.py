@@ -31,7 +31,10 @@ One iteration k (simulation time t_k = k / sensor_rate):
    again while no actuator message has arrived for ``link_timeout_s`` of
    wall time, as a failsafe); **batch** -- ``controller(output)`` (default:
    hold the trim);
-3. ``gcs.update`` at ``gcs_rate_hz`` of simulation time;
+3. ``gcs.update`` at ``gcs_rate_hz`` of simulation time (lockstep, ``pipeline`` on: between
+   step 1 and the wait of step 2, with the previous step's truth-log rows -- what the autopilot
+   does not wait for runs while it computes; the same simulation time and plant state, the
+   same logs);
 4. real time only: wait until the wall-clock deadline t_wall0 + t_k / speed;
    a step that starts more than ``late_tolerance_s`` after its deadline is
    counted late (and run anyway: nothing is ever skipped);
@@ -162,12 +165,17 @@ class RunLoop:
     notice : callable, optional
         ``notice(line)`` for the one-line reports of a silent / returning
         autopilot; default :func:`stderr_notice`.
+    pipeline : bool
+        Lockstep: what the autopilot does not wait for (the truth-log rows of the last step, the
+        ground station) runs between the sensor datagram and the answer, while the autopilot
+        computes (default); False: after the answer, as before.  The same logs and messages.
     """
 
     def __init__(self, plant: Plant, mode: str = "batch", *, hil=None, gcs=None, controller=None,
                  speed_factor: float = 1.0, lockstep_timeout_s: float = 0.5, stall_timeout_s: float = 10.0,
                  connect_timeout_s: float = 30.0, link_timeout_s: float = 0.5, gcs_rate_hz: float = 50.0,
-                 late_tolerance_s: float = 1e-3, status=None, status_period_s: float = 0.25, notice=None) -> None:
+                 late_tolerance_s: float = 1e-3, status=None, status_period_s: float = 0.25, notice=None,
+                 pipeline: bool = True) -> None:
         if mode not in MODES:
             raise ValueError(f"mode {mode!r}: expected one of {', '.join(MODES)}")
         if mode == "lockstep" and hil is None:
@@ -179,6 +187,7 @@ class RunLoop:
             if not value > 0:
                 raise ValueError(f"{name} must be > 0 (got {value})")
         self.plant, self.mode, self.hil, self.gcs, self.controller = plant, mode, hil, gcs, controller
+        self.pipeline = bool(pipeline)
         self.speed_factor = float(speed_factor)
         self.lockstep_timeout_s, self.stall_timeout_s = lockstep_timeout_s, stall_timeout_s
         self.connect_timeout_s, self.link_timeout_s = connect_timeout_s, link_timeout_s
@@ -198,6 +207,7 @@ class RunLoop:
         self._silent_since: float | None = None  # real time: wall time of the last command heard
         self._heard_last: float | None = None
         self._traffic_at_heard = 0
+        self._gcs_due = False
 
     # ------------------------------------------------------------ control
     def stop(self, reason: str = "stop requested") -> None:
@@ -339,6 +349,11 @@ class RunLoop:
         k0 = plant.step_index
         if self.mode == "batch" and self.controller is None and self.hil is None and self.gcs is None and n:
             return self._run_plant_alone(n, wall0, k0)
+        # lockstep pipeline: the truth-log rows of a step are written after the next sensor
+        # datagram has left, while the autopilot computes (Plant.defer_truth: the same log)
+        pipelined = self.pipeline and self.mode == "lockstep" and hasattr(plant, "defer_truth")
+        if pipelined:
+            plant.defer_truth = True
         try:
             for i in itertools.count():
                 if n is not None and i >= n:
@@ -357,13 +372,14 @@ class RunLoop:
                     st.lateness_s.append(max(late, 0.0))
                     if late > self.late_tolerance_s:
                         st.late_steps += 1
+                self._gcs_due = self.gcs is not None and k % self.gcs_every == 0
                 command = self._command(out)
                 if command is not None:
                     self.command = command
                     st.commands_used += 1
                 elif self._stop:
                     break
-                if self.gcs is not None and k % self.gcs_every == 0:
+                if self._gcs_due:  # (lockstep: served while the autopilot computed)
                     self.gcs.update(out.time_s, 0.0)
                 plant.step(self.command)
                 st.steps += 1
@@ -378,7 +394,21 @@ class RunLoop:
         finally:
             st.wall_time_s = time.monotonic() - wall0
             st.sim_time_s = (plant.step_index - k0) * dt
+            if pipelined:
+                plant.defer_truth = False
+                plant.commit_truth()
         return st
+
+    def _while_peer_computes(self, out: PlantOutput) -> None:
+        """Lockstep, between the period's sensor datagram and the autopilot's answer: what the
+        autopilot does not wait for -- the previous step's truth-log rows, and the ground
+        station when due (at the same simulation time and plant state as after the answer)."""
+        commit = getattr(self.plant, "commit_truth", None)
+        if commit is not None:
+            commit()
+        if self._gcs_due:
+            self._gcs_due = False
+            self.gcs.update(out.time_s, 0.0)
 
     def _run_plant_alone(self, n: int, wall0: float, k0: int) -> LoopStats:
         """Batch with nothing in the loop (no link, controller or ground station): the plant's
@@ -420,6 +450,8 @@ class RunLoop:
             return None
         t_us = self._send(out)
         if self.mode == "lockstep":
+            if self.pipeline:
+                self._while_peer_computes(out)
             return self._lockstep_command(out, t_us)
         return self._realtime_command(out)
 

@@ -263,6 +263,10 @@ class Plant:
         self.sensors = SensorSuite(self.fa, self.origin, rng if rng is not None else np.random.default_rng(config.seed),
                                    config.sensors, self.isa, period_s=1.0 / config.sensor_rate_hz)
         self.recorder = recorder
+        self.defer_truth = False
+        """:meth:`step` keeps its truth rows for :meth:`commit_truth` (the run loop's lockstep
+        pipeline: the rows are written while the autopilot computes); the same log."""
+        self._truth_pending = None
         self.compiled_period = compiled if compiled_period is None else bool(compiled_period)
         self._period_constants = None  # built on the first compiled run
         self._noise_list = None  # step()'s compiled path: the noise sources, their bias, sigma, the kernel's holder
@@ -381,6 +385,8 @@ class Plant:
         DivergenceError
             When a bound of the module docstring is crossed.
         """
+        if self._truth_pending is not None:
+            self.commit_truth()  # the previous period's rows first: the log's order never changes
         act = self.actuators
         # 1. actuators: advance once per sensor period (zero-order hold over the sub-steps)
         if command is not None:
@@ -396,10 +402,7 @@ class Plant:
         self.counters.rhs_calls += 4 * n
         self.counters.physics_steps += n
         if rec is not None:
-            d, _V = self._derived(traj, V_rows)
-            k0 = self.step_index * n + 1
-            for i in range(n):  # t_i = (k0 + i) h: no accumulated round-off
-                rec.append((k0 + i) * self.h, traj[i], u, act.command, d[i])
+            self._record_truth(self.step_index * n + 1, traj, V_rows, u, act.command)
         self.x, self.time_s = traj[-1], (self.step_index * n + n) * self.h
         self.step_index += 1
         self.counters.steps += 1
@@ -410,6 +413,34 @@ class Plant:
         if self.output_filter is not None:
             self.output = self.output_filter(self.output)
         return self.output
+
+    def _record_truth(self, j0: int, traj: np.ndarray, V_rows, u: np.ndarray, command: np.ndarray) -> None:
+        """The period's truth rows: physics steps ``j0 .. j0 + n - 1`` (times ``j h``: no accumulated
+        round-off), their states ``traj`` and velocities ``V_rows`` (None: solved row by row), the
+        inputs ``u`` and the command held.  With :attr:`defer_truth` kept for :meth:`commit_truth`
+        (the same rows, computed and written later)."""
+        if self.defer_truth:
+            self._truth_pending = (j0, traj.copy(), None if V_rows is None else V_rows.copy(), u.copy(),
+                                  np.array(command, dtype=float, copy=True))
+            return
+        d, _V = self._derived(traj, V_rows)
+        rec, h = self.recorder, self.h
+        for i in range(traj.shape[0]):
+            rec.append((j0 + i) * h, traj[i], u, command, d[i])
+
+    def commit_truth(self) -> None:
+        """Write the truth rows :attr:`defer_truth` held back (none: nothing happens).  The next
+        :meth:`step` or :meth:`run` and :meth:`close` call it first, so the log is the same row
+        for row whether or when it is called; a lockstep loop calls it while the autopilot
+        computes, after the period's sensor datagram has left."""
+        pending, self._truth_pending = self._truth_pending, None
+        if pending is None or self.recorder is None:
+            return
+        j0, traj, V_rows, u, command = pending
+        d, _V = self._derived(traj, V_rows)
+        rec, h = self.recorder, self.h
+        for i in range(traj.shape[0]):
+            rec.append((j0 + i) * h, traj[i], u, command, d[i])
 
     def _integrate(self, t: float, x: np.ndarray, u: np.ndarray, n: int, with_velocities: bool):
         """The period's ``n`` RK4 sub-steps: (trajectory (n, n_state), V of every row or None).  A
@@ -443,6 +474,8 @@ class Plant:
         :class:`DivergenceError` the state, time, counters and truth log are those of the
         per-period path; :attr:`output` is the last one :meth:`step` made.
         """
+        if self._truth_pending is not None:
+            self.commit_truth()
         n = int(round(duration_s / self.dt))
         if controller is not None or not self.compiled_period:
             for _ in range(n):
@@ -579,10 +612,7 @@ class Plant:
         self.counters.physics_steps += ns
         if rec is not None:
             V_rows[ns - 1] = V
-            d, _V = self._derived(traj, V_rows)
-            k0 = self.step_index * ns + 1
-            for i in range(ns):
-                rec.append((k0 + i) * self.h, traj[i], u, act.command, d[i])
+            self._record_truth(self.step_index * ns + 1, traj, V_rows, u, act.command)
         x = traj[-1]
         self.x, self.time_s = x, (self.step_index * ns + ns) * self.h
         self.step_index += 1
@@ -842,8 +872,9 @@ class Plant:
                            controls=self.actuators.command.copy(), wing=s.wing_sensors.read(kin, x))
 
     def close(self) -> None:
-        """Close the truth recorder (merge to truth.npz)."""
+        """Close the truth recorder (merge to truth.npz), its deferred rows written first."""
         if self.recorder is not None:
+            self.commit_truth()
             self.recorder.close()
 
 
