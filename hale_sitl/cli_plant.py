@@ -482,6 +482,9 @@ def run_plant(args) -> int:
                        hil_foreign_dropped=hil.stats.foreign_dropped, hil_autopilot_sysid=hil.autopilot_sysid,
                        hil_sent=c.sent, hil_send_errors=c.send_errors, hil_scan_limited=c.scan_limited,
                        hil_tlog_dropped=getattr(tlogs.get("hil"), "dropped", 0))
+        spin = getattr(hil.transport, "spin", None)
+        if spin is not None:  # lockstep waits answered by the spin / that went on to block
+            summary.update(hil_spin_caught=spin.caught, hil_spin_blocked=spin.blocked)
         if hil.transport.signing is not None:
             sc = hil.transport.signing.counters
             summary.update(hil_signed_accepted=sc.accepted_signed, hil_refused_unsigned=sc.refused_unsigned,

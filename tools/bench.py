@@ -23,7 +23,10 @@ run (compare figures as ratios within a run: the machine is shared):
 * real-time mode step lateness p50 / p99 at 250 Hz over ``--span`` seconds.
 
 Usage: ``python tools/bench.py [--span 60] [--batch-s 20] [--lockstep-s 20] [--fly-s 20]
-[--modes full,rigid,estimated] [--json]`` (``--span 0 --lockstep-s 0 --fly-s 0``: skip those);
+[--modes full,rigid,estimated] [--json]``; ``--fly-only [--two-at-once]``: only the closed loops
+(two at the same time with ``--two-at-once``), each with its overlap (plant + autopilot CPU -
+wall per period: > 0 when the lockstep pipeline lets them compute at once) and the plant's waits
+caught by the spin / blocked (``HALE_SITL_SPIN_US=0``: the loop without the spin) (``--span 0 --lockstep-s 0 --fly-s 0``: skip those);
 ``--batch-only``: the rhs and the batch plant alone, one JSON line, also of another tree
 (``PYTHONPATH=TREE python tools/bench.py --batch-only``: before / after in one session).
 """
@@ -433,7 +436,14 @@ def closed_loop(feedback: str, sim_s: float, sensor_rate_hz: float = 250.0) -> d
                 samples.append((time.monotonic(), _truth_rows(log_dir), _cpu_s(plant_pid), _cpu_s(ap_pid)))
             time.sleep(0.1)
         res = json.loads((p.stdout.read().strip().splitlines() or ["{}"])[-1])
-    out = {"real_time_factor": res.get("real_time_factor"), "exit": res.get("exit")}
+        try:
+            summary = json.loads((log_dir / "plant-summary.json").read_text())
+        except (OSError, ValueError):
+            summary = {}
+    out = {"real_time_factor": res.get("real_time_factor"), "exit": res.get("exit"),
+           "round_trip_p50_ms": res.get("round_trip_p50_ms")}
+    if "hil_spin_caught" in summary:  # the plant's lockstep waits: answered while polling / blocked
+        out["plant_spin_caught"], out["plant_spin_blocked"] = summary["hil_spin_caught"], summary["hil_spin_blocked"]
     good = [s for s in samples if s[1] > 0 and s[2] == s[2] and s[3] == s[3]]
     if len(good) >= 2:
         (w0, r0, p0, a0), (w1, r1, p1, a1) = good[0], good[-1]
@@ -442,6 +452,11 @@ def closed_loop(feedback: str, sim_s: float, sensor_rate_hz: float = 250.0) -> d
             out["plant_cpu_us_per_period"] = round((p1 - p0) / periods * 1e6, 1)
             out["autopilot_cpu_us_per_period"] = round((a1 - a0) / periods * 1e6, 1)
             out["wall_us_per_period"] = round((w1 - w0) / periods * 1e6, 1)
+            # > 0: the two processes computed at the same time (the lockstep pipeline: the plant's
+            # truth log and GCS while the autopilot computes, the autopilot's log while the plant
+            # steps); < 0: neither ran (wake-ups, a busy machine); the spin's polling counts as CPU
+            out["overlap_us_per_period"] = round(out["plant_cpu_us_per_period"] + out["autopilot_cpu_us_per_period"]
+                                                 - out["wall_us_per_period"], 1)
             out["steady_real_time_factor"] = round(periods / sensor_rate_hz / (w1 - w0), 2)
     return out
 
@@ -487,6 +502,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON document instead of a table")
     ap.add_argument("--fly-only", action="store_true",
                     help="only the closed-loop runs (e.g. of another tree: PYTHONPATH=TREE python tools/bench.py --fly-only)")
+    ap.add_argument("--two-at-once", action="store_true",
+                    help="with --fly-only: two closed loops at the same time per mode (an oversubscribed "
+                         "machine, as CI's two test workers; HALE_SITL_SPIN_US=0 for the loop without the spin)")
     ap.add_argument("--step-only", action="store_true",
                     help="only Plant.step's two paths (per-period, compiled one-period kernel) and the lockstep "
                          "run with each (--lockstep-s): one JSON document")
@@ -512,7 +530,13 @@ def main(argv=None) -> int:
     if args.fly_only:
         res = {"machine": machine(), "load_before": load_average(), "fly_fast": {}}
         for mode in [m for m in args.modes.split(",") if m]:
-            res["fly_fast"][mode] = closed_loop(mode, args.fly_s)
+            if args.two_at_once:  # two flies at the same time: 4 processes on the machine's cores
+                from concurrent.futures import ThreadPoolExecutor
+
+                with ThreadPoolExecutor(2) as pool:
+                    res["fly_fast"][mode] = list(pool.map(lambda _i: closed_loop(mode, args.fly_s), range(2)))
+            else:
+                res["fly_fast"][mode] = closed_loop(mode, args.fly_s)
         res["load_after"] = load_average()
         print(json.dumps(res, indent=1))
         return 0
@@ -656,7 +680,9 @@ def main(argv=None) -> int:
     for mode, v in res.get("fly_fast", {}).items():
         print(f"fly       --fast --feedback {mode:9s} real-time factor {v.get('real_time_factor')}  (steady "
               f"{v.get('steady_real_time_factor')}; per period: wall {v.get('wall_us_per_period')} us, plant CPU "
-              f"{v.get('plant_cpu_us_per_period')} us, autopilot CPU {v.get('autopilot_cpu_us_per_period')} us)")
+              f"{v.get('plant_cpu_us_per_period')} us, autopilot CPU {v.get('autopilot_cpu_us_per_period')} us, "
+              f"overlap {v.get('overlap_us_per_period')} us; plant waits caught by the spin "
+              f"{v.get('plant_spin_caught')}, blocked {v.get('plant_spin_blocked')})")
     if "realtime" in res:
         rt = res["realtime"]
         print(f"realtime  {rt['steps']} steps over {rt['span_s']:.0f} s: lateness p50 {rt['lateness_p50_ms']:.3f} ms, "
