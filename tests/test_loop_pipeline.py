@@ -266,3 +266,39 @@ def test_spin_budget_from_the_environment(monkeypatch):
         assert link.lockstep_spin(True).budget_s == pytest.approx(tr.DEFAULT_SPIN_US * 1e-6)
     finally:
         link.close()
+
+
+def _records_equal(a, b) -> None:
+    import dataclasses
+
+    for f in dataclasses.fields(a):
+        va, vb = getattr(a, f.name), getattr(b, f.name)
+        if dataclasses.is_dataclass(va):
+            _records_equal(va, vb)
+        elif isinstance(va, dict):
+            assert va.keys() == vb.keys() and all(same(va[k], vb[k]) for k in va), f.name
+        elif va is None or vb is None:
+            assert va is None and vb is None, f.name
+        else:
+            assert same(va, vb), f.name
+
+
+def test_lazy_truth_and_elastic_records_read_late_are_the_per_period_ones(fa):
+    """Plant.step's compiled path builds an output's truth and elastic records when first read:
+    read many steps later (or pickled) they are still the per-period path's, bit for bit."""
+    import pickle
+
+    fast = make_plant(PlantConfig(sensors=SensorConfig(noise=True), seed=9), fa=fa)
+    slow = make_plant(PlantConfig(sensors=SensorConfig(noise=True), seed=9), fa=fa)
+    slow.compiled_period = False  # the per-period path: eager records
+    kept_fast, kept_slow = [], []
+    command = np.array(fast.trim_command)
+    for k in range(60):
+        command[4] = 0.2 if 10 <= k < 30 else 0.0
+        kept_fast.append(fast.step(command))
+        kept_slow.append(slow.step(command))
+    assert "truth" not in vars(kept_fast[0])  # not built yet
+    for a, b in zip(kept_fast, kept_slow):
+        _records_equal(a, b)
+    out = fast.step(command)
+    _records_equal(pickle.loads(pickle.dumps(out)), slow.step(command))

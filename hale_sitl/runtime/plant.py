@@ -185,6 +185,30 @@ class PlantOutput:
     wing: np.ndarray | None = None
     """Wing sensor readings, in the aircraft file's channel order (``sensors.wing_set.names``)."""
 
+    @classmethod
+    def _lazy(cls, fields: dict, truth, elastic) -> "PlantOutput":
+        """An output whose ``truth`` and ``elastic`` are built by ``truth()`` / ``elastic()`` the
+        first time they are read, then kept (:meth:`Plant.step`'s compiled path: the same records,
+        none of their cost in a period that sends neither, e.g. ``--no-truth``)."""
+        out = object.__new__(cls)
+        for name, value in fields.items():
+            object.__setattr__(out, name, value)
+        object.__setattr__(out, "_build", {"truth": truth, "elastic": elastic})
+        return out
+
+    def __getattr__(self, name):  # only for an attribute not set: a lazy record's first read
+        build = self.__dict__.get("_build")
+        if build is None or name not in build:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        value = build[name]()
+        object.__setattr__(self, name, value)
+        return value
+
+    def __reduce__(self):  # pickled / copied with every record built
+        import dataclasses
+
+        return type(self), tuple(getattr(self, f.name) for f in dataclasses.fields(self))
+
 
 @dataclass(frozen=True)
 class Auxiliary:
@@ -656,28 +680,50 @@ class Plant:
             gps = GpsSample(time_s=t, lat_deg=lat, lon_deg=lon, alt_m=galt, vel_ned_m_s=noisy(period.I_GPS_VEL, vel_ned),
                             eph_m=float(np.hypot(*white[:2])) if s.noise_enabled else 0.1,
                             epv_m=float(white[2]) * 2 if s.noise_enabled else 0.1)
-        R = np.asarray(x[sl_R], float)
-        eul = np.asarray(x[sl_theta], float)
-        lat, lon, talt = self.origin.to_geodetic(*R)
-        truth = StateTruth(time_s=t, lat_deg=lat, lon_deg=lon, alt_m=talt, vel_ned_m_s=vel_ned,
-                           quat_wxyz=quaternion_from_euler(*eul), omega_b_rad_s=np.array(w, copy=True),
-                           accel_b_m_s2=f_imu, airspeed_true_m_s=tas,
-                           airspeed_indicated_m_s=tas * math.sqrt(air.density_kg_m3 / RHO0_KG_M3),
-                           euler_rad=np.array(eul, copy=True))
-        g_b = C @ np.array([0.0, 0.0, self.g])
-        motion = [Vd[sl_v].tolist(), w.tolist(), v.tolist(), Vd[sl_w].tolist(), g_b.tolist()]
-        xc, Vc = np.array(x, dtype=float), np.array(V, dtype=float)
-        q_r, q_l = xc[sl_q_r], xc[sl_q_l]
-        true = np.array([s._tip_specific_force_z(None, "r", q_r, Vc[sl_s_r], Vd[sl_s_r], motion),
-                         s._tip_specific_force_z(None, "l", q_l, Vc[sl_s_l], Vd[sl_s_l], motion),
-                         s.EI_root * float(s.U2_root @ q_r), s.EI_root * float(s.U2_root @ q_l)])
-        meas = noisy(period.I_WING, true).tolist()
-        elastic = ElasticSample(time_s=t, q_r=q_r, q_l=q_l, xi_r=xc[sl_xi_r], xi_l=xc[sl_xi_l], s_r=Vc[sl_s_r],
-                                s_l=Vc[sl_s_l], eta_r=Vc[sl_eta_r], eta_l=Vc[sl_eta_l],
-                                tip_accel_z_r_m_s2=meas[0], tip_accel_z_l_m_s2=meas[1],
-                                root_bending_moment_r_nm=meas[2], root_bending_moment_l_nm=meas[3], **self.aux.tips)
-        self.output = PlantOutput(time_s=t, step=self.step_index, imu=imu, gps=gps, truth=truth, elastic=elastic,
-                                  controls=act.command.copy(), wing=row[period.S_WING:])
+        # the truth and elastic records: built when first read (a --no-truth plant never sends
+        # them), from copies of what they need, so a later step changes nothing of them
+        aux_tips, g_n = self.aux.tips, self.g
+        x_r, V_r, Vd_r, C_r, f_r = x.copy(), V.copy(), Vd.copy(), C.copy(), f_imu.copy()
+        wz = noises[period.I_WING]
+        wing_noise = ((bias[period.I_WING], wz._block[rows[period.I_WING]].copy(), sigma[period.I_WING])
+                      if wz.enabled else None)
+        origin = self.origin
+
+        def truth_record():
+            R = np.asarray(x_r[sl_R], float)
+            eul = np.asarray(x_r[sl_theta], float)
+            lat, lon, talt = origin.to_geodetic(*R)
+            return StateTruth(time_s=t, lat_deg=lat, lon_deg=lon, alt_m=talt, vel_ned_m_s=vel_ned,
+                              quat_wxyz=quaternion_from_euler(*eul), omega_b_rad_s=np.array(V_r[sl_w], copy=True),
+                              accel_b_m_s2=f_r, airspeed_true_m_s=tas,
+                              airspeed_indicated_m_s=tas * math.sqrt(air.density_kg_m3 / RHO0_KG_M3),
+                              euler_rad=np.array(eul, copy=True))
+
+        def elastic_record():
+            v_r, w_r = V_r[sl_v], V_r[sl_w]
+            g_b = C_r @ np.array([0.0, 0.0, g_n])
+            motion = [Vd_r[sl_v].tolist(), w_r.tolist(), v_r.tolist(), Vd_r[sl_w].tolist(), g_b.tolist()]
+            xc, Vc = np.array(x_r, dtype=float), np.array(V_r, dtype=float)
+            q_r, q_l = xc[sl_q_r], xc[sl_q_l]
+            true = np.array([s._tip_specific_force_z(None, "r", q_r, Vc[sl_s_r], Vd_r[sl_s_r], motion),
+                             s._tip_specific_force_z(None, "l", q_l, Vc[sl_s_l], Vd_r[sl_s_l], motion),
+                             s.EI_root * float(s.U2_root @ q_r), s.EI_root * float(s.U2_root @ q_l)])
+            if wing_noise is None:  # Noise.apply with the period's draw
+                meas = np.array(true, dtype=float, copy=True).tolist()
+            else:
+                b, draw, sg = wing_noise
+                meas = (np.asarray(true, float) + b + draw * sg).tolist()
+            return ElasticSample(time_s=t, q_r=q_r, q_l=q_l, xi_r=xc[sl_xi_r], xi_l=xc[sl_xi_l], s_r=Vc[sl_s_r],
+                                 s_l=Vc[sl_s_l], eta_r=Vc[sl_eta_r], eta_l=Vc[sl_eta_l],
+                                 tip_accel_z_r_m_s2=meas[0], tip_accel_z_l_m_s2=meas[1],
+                                 root_bending_moment_r_nm=meas[2], root_bending_moment_l_nm=meas[3], **aux_tips)
+
+        fields = dict(time_s=t, step=self.step_index, imu=imu, gps=gps, controls=act.command.copy(),
+                      wing=row[period.S_WING:])
+        if self.output_filter is None:
+            self.output = PlantOutput._lazy(fields, truth_record, elastic_record)
+        else:  # a filter reads (and may replace) every record
+            self.output = PlantOutput(truth=truth_record(), elastic=elastic_record(), **fields)
         if self.output_filter is not None:
             self.output = self.output_filter(self.output)
         return True
