@@ -268,8 +268,11 @@ class RunLoop:
             if out.gps is not None:  # each send_* sends a due HEARTBEAT first
                 hil.send_gps(t, out.gps)
             if not resend:
-                hil.send_state(t, out.truth)
-                hil.send_elastic(t, out.elastic)
+                # a link without truth (--no-truth) sends neither and reads neither: the plant's
+                # lazy records are then never built (each call still sends a due HEARTBEAT first)
+                truth = getattr(hil, "truth", True)
+                hil.send_state(t, out.truth if truth else None)
+                hil.send_elastic(t, out.elastic if truth else None)
                 if out.wing is not None and hasattr(hil, "send_wing"):
                     hil.send_wing(t, out.wing)
             return hil.send_sensors(t, out.imu)
