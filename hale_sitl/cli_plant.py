@@ -167,6 +167,13 @@ def check_options(args) -> str | None:
     without being created, numbers checked against the model's range).
     The checks that need the model's modules (``--perturb`` names, the
     speed of sound for the Mach limit) come last."""
+    if args.hil:  # the lockstep spin's budget from the environment (hale_sitl.mavlink.transport.SpinWait)
+        from hale_sitl.mavlink.transport import _spin_budget_s
+
+        try:
+            _spin_budget_s()
+        except ValueError as e:
+            return str(e)
     def finite(opt, value):
         return None if math.isfinite(value) else f"{opt} must be finite (got {value})"
 

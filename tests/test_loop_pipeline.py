@@ -126,7 +126,8 @@ def fly(tmp_path, name, fa, duration_s, *, pipeline, spin=True, seed=3):
     return dict(np.load(out)), read_truth(log_dir), (log_dir / "plant-hil.tlog").read_bytes(), commands
 
 
-def test_pipelined_lockstep_gives_the_same_logs_and_messages(tmp_path, fa):
+def test_pipelined_lockstep_gives_the_same_logs_and_messages(tmp_path, fa, monkeypatch):
+    monkeypatch.setenv("HALE_SITL_SPIN_US", "1000")  # the plant's waits spin (the pymavlink client has no spin)
     piped = fly(tmp_path, "piped", fa, 1.2, pipeline=True)
     serial = fly(tmp_path, "serial", fa, 1.2, pipeline=False, spin=False)
     (c1, t1, tlog1, cmds), (c2, t2, tlog2, _) = piped, serial
@@ -226,9 +227,10 @@ def test_spin_pauses_after_misses_and_resumes_when_it_catches(pair):
     assert got is not None and got[0] == b"x" and spin.misses == 0
 
 
-def test_malformed_datagrams_read_by_the_spin_are_dropped_and_counted():
+def test_malformed_datagrams_read_by_the_spin_are_dropped_and_counted(monkeypatch):
     from pymavlink.dialects.v20 import common as M
 
+    monkeypatch.setenv("HALE_SITL_SPIN_US", "1000")
     server = tr.open_link("udpin:127.0.0.1:0", light_messages=True)
     server.lockstep_spin(True)
     assert server.spin is not None
@@ -263,7 +265,7 @@ def test_spin_budget_from_the_environment(monkeypatch):
             with pytest.raises(ValueError, match="HALE_SITL_SPIN_US"):
                 link.lockstep_spin(True)
         monkeypatch.delenv("HALE_SITL_SPIN_US")
-        assert link.lockstep_spin(True).budget_s == pytest.approx(tr.DEFAULT_SPIN_US * 1e-6)
+        assert tr.DEFAULT_SPIN_US == 0 and link.lockstep_spin(True) is None  # off unless asked for
     finally:
         link.close()
 

@@ -152,7 +152,7 @@ class Transport:
 
     def lockstep_spin(self, enabled: bool = True) -> SpinWait | None:
         """Poll before blocking in every receive wait (:class:`SpinWait`, budget
-        :data:`DEFAULT_SPIN_US` or ``HALE_SITL_SPIN_US``; 0 there: never), or not (``enabled``
+        ``HALE_SITL_SPIN_US`` or :data:`DEFAULT_SPIN_US`; 0: never), or not (``enabled``
         False).  Returns the :class:`SpinWait` (None when off)."""
         budget = _spin_budget_s() if enabled else 0.0
         self.spin = SpinWait(budget) if budget > 0 else None
@@ -385,7 +385,7 @@ class Transport:
 
 
 def _spin_budget_s() -> float:
-    """:data:`SPIN_US` from ``HALE_SITL_SPIN_US`` (microseconds; 0 switches the spin off)."""
+    """The spin budget [s]: ``HALE_SITL_SPIN_US`` (microseconds; 0: no spin), else :data:`DEFAULT_SPIN_US`."""
     text = os.environ.get("HALE_SITL_SPIN_US", "").strip()
     if not text:
         return DEFAULT_SPIN_US * 1e-6
@@ -398,9 +398,11 @@ def _spin_budget_s() -> float:
     return value * 1e-6
 
 
-DEFAULT_SPIN_US = 1000.0
+DEFAULT_SPIN_US = 0.0
 """Lockstep receive: how long a wait for the peer polls the socket before it blocks [us]
-(:class:`SpinWait`); ``HALE_SITL_SPIN_US`` overrides it, 0 switches the spin off."""
+(:class:`SpinWait`); 0: no spin (the default: on the shared 2-core machine it did not pay in
+every condition measured, docs/runtime.md), ``HALE_SITL_SPIN_US=1000`` asks for it (both
+processes of ``hale-sitl fly`` inherit it)."""
 SPIN_MISS_LIMIT = 8
 """Consecutive waits outlasting the spin after which the spin pauses (the peer answers slower
 than the budget: real time, a paused or silent peer)."""
