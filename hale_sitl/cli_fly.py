@@ -10,6 +10,10 @@ it goes); simulation time never depends on the wall clock.
 Without ``--gains`` a gain schedule over 40..60 m/s at the flight altitude
 is designed once and cached (``hale_sitl.analysis.schedule.cached_schedule``).
 
+Lockstep waits block on the socket; ``HALE_SITL_SPIN_US=N`` in the environment (both processes
+inherit it) makes them poll for up to N us first (docs/runtime.md: off by default, measure it on
+your machine).
+
 At the end one JSON line on stdout: ``exit``, ``sim_time_s``,
 ``real_time_factor``, ``log_dir`` (and the autopilot's exit).  Exit status
 as the plant's: 0, 2 divergence, 3 link lost; 2 also for bad input, 130 on
