@@ -167,6 +167,13 @@ def check_options(args) -> str | None:
     without being created, numbers checked against the model's range).
     The checks that need the model's modules (``--perturb`` names, the
     speed of sound for the Mach limit) come last."""
+    if args.hil:  # the lockstep spin's budget from the environment (hale_sitl.mavlink.transport.SpinWait)
+        from hale_sitl.mavlink.transport import _spin_budget_s
+
+        try:
+            _spin_budget_s()
+        except ValueError as e:
+            return str(e)
     def finite(opt, value):
         return None if math.isfinite(value) else f"{opt} must be finite (got {value})"
 
@@ -482,6 +489,9 @@ def run_plant(args) -> int:
                        hil_foreign_dropped=hil.stats.foreign_dropped, hil_autopilot_sysid=hil.autopilot_sysid,
                        hil_sent=c.sent, hil_send_errors=c.send_errors, hil_scan_limited=c.scan_limited,
                        hil_tlog_dropped=getattr(tlogs.get("hil"), "dropped", 0))
+        spin = getattr(hil.transport, "spin", None)
+        if spin is not None:  # lockstep waits answered by the spin / that went on to block
+            summary.update(hil_spin_caught=spin.caught, hil_spin_blocked=spin.blocked)
         if hil.transport.signing is not None:
             sc = hil.transport.signing.counters
             summary.update(hil_signed_accepted=sc.accepted_signed, hil_refused_unsigned=sc.refused_unsigned,

@@ -185,6 +185,30 @@ class PlantOutput:
     wing: np.ndarray | None = None
     """Wing sensor readings, in the aircraft file's channel order (``sensors.wing_set.names``)."""
 
+    @classmethod
+    def _lazy(cls, fields: dict, truth, elastic) -> "PlantOutput":
+        """An output whose ``truth`` and ``elastic`` are built by ``truth()`` / ``elastic()`` the
+        first time they are read, then kept (:meth:`Plant.step`'s compiled path: the same records,
+        none of their cost in a period that sends neither, e.g. ``--no-truth``)."""
+        out = object.__new__(cls)
+        for name, value in fields.items():
+            object.__setattr__(out, name, value)
+        object.__setattr__(out, "_build", {"truth": truth, "elastic": elastic})
+        return out
+
+    def __getattr__(self, name):  # only for an attribute not set: a lazy record's first read
+        build = self.__dict__.get("_build")
+        if build is None or name not in build:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        value = build[name]()
+        object.__setattr__(self, name, value)
+        return value
+
+    def __reduce__(self):  # pickled / copied with every record built
+        import dataclasses
+
+        return type(self), tuple(getattr(self, f.name) for f in dataclasses.fields(self))
+
 
 @dataclass(frozen=True)
 class Auxiliary:
@@ -263,6 +287,10 @@ class Plant:
         self.sensors = SensorSuite(self.fa, self.origin, rng if rng is not None else np.random.default_rng(config.seed),
                                    config.sensors, self.isa, period_s=1.0 / config.sensor_rate_hz)
         self.recorder = recorder
+        self.defer_truth = False
+        """:meth:`step` keeps its truth rows for :meth:`commit_truth` (the run loop's lockstep
+        pipeline: the rows are written while the autopilot computes); the same log."""
+        self._truth_pending = None
         self.compiled_period = compiled if compiled_period is None else bool(compiled_period)
         self._period_constants = None  # built on the first compiled run
         self._noise_list = None  # step()'s compiled path: the noise sources, their bias, sigma, the kernel's holder
@@ -381,6 +409,8 @@ class Plant:
         DivergenceError
             When a bound of the module docstring is crossed.
         """
+        if self._truth_pending is not None:
+            self.commit_truth()  # the previous period's rows first: the log's order never changes
         act = self.actuators
         # 1. actuators: advance once per sensor period (zero-order hold over the sub-steps)
         if command is not None:
@@ -396,10 +426,7 @@ class Plant:
         self.counters.rhs_calls += 4 * n
         self.counters.physics_steps += n
         if rec is not None:
-            d, _V = self._derived(traj, V_rows)
-            k0 = self.step_index * n + 1
-            for i in range(n):  # t_i = (k0 + i) h: no accumulated round-off
-                rec.append((k0 + i) * self.h, traj[i], u, act.command, d[i])
+            self._record_truth(self.step_index * n + 1, traj, V_rows, u, act.command)
         self.x, self.time_s = traj[-1], (self.step_index * n + n) * self.h
         self.step_index += 1
         self.counters.steps += 1
@@ -410,6 +437,34 @@ class Plant:
         if self.output_filter is not None:
             self.output = self.output_filter(self.output)
         return self.output
+
+    def _record_truth(self, j0: int, traj: np.ndarray, V_rows, u: np.ndarray, command: np.ndarray) -> None:
+        """The period's truth rows: physics steps ``j0 .. j0 + n - 1`` (times ``j h``: no accumulated
+        round-off), their states ``traj`` and velocities ``V_rows`` (None: solved row by row), the
+        inputs ``u`` and the command held.  With :attr:`defer_truth` kept for :meth:`commit_truth`
+        (the same rows, computed and written later)."""
+        if self.defer_truth:
+            self._truth_pending = (j0, traj.copy(), None if V_rows is None else V_rows.copy(), u.copy(),
+                                  np.array(command, dtype=float, copy=True))
+            return
+        d, _V = self._derived(traj, V_rows)
+        rec, h = self.recorder, self.h
+        for i in range(traj.shape[0]):
+            rec.append((j0 + i) * h, traj[i], u, command, d[i])
+
+    def commit_truth(self) -> None:
+        """Write the truth rows :attr:`defer_truth` held back (none: nothing happens).  The next
+        :meth:`step` or :meth:`run` and :meth:`close` call it first, so the log is the same row
+        for row whether or when it is called; a lockstep loop calls it while the autopilot
+        computes, after the period's sensor datagram has left."""
+        pending, self._truth_pending = self._truth_pending, None
+        if pending is None or self.recorder is None:
+            return
+        j0, traj, V_rows, u, command = pending
+        d, _V = self._derived(traj, V_rows)
+        rec, h = self.recorder, self.h
+        for i in range(traj.shape[0]):
+            rec.append((j0 + i) * h, traj[i], u, command, d[i])
 
     def _integrate(self, t: float, x: np.ndarray, u: np.ndarray, n: int, with_velocities: bool):
         """The period's ``n`` RK4 sub-steps: (trajectory (n, n_state), V of every row or None).  A
@@ -443,6 +498,8 @@ class Plant:
         :class:`DivergenceError` the state, time, counters and truth log are those of the
         per-period path; :attr:`output` is the last one :meth:`step` made.
         """
+        if self._truth_pending is not None:
+            self.commit_truth()
         n = int(round(duration_s / self.dt))
         if controller is not None or not self.compiled_period:
             for _ in range(n):
@@ -579,10 +636,7 @@ class Plant:
         self.counters.physics_steps += ns
         if rec is not None:
             V_rows[ns - 1] = V
-            d, _V = self._derived(traj, V_rows)
-            k0 = self.step_index * ns + 1
-            for i in range(ns):
-                rec.append((k0 + i) * self.h, traj[i], u, act.command, d[i])
+            self._record_truth(self.step_index * ns + 1, traj, V_rows, u, act.command)
         x = traj[-1]
         self.x, self.time_s = x, (self.step_index * ns + ns) * self.h
         self.step_index += 1
@@ -626,28 +680,50 @@ class Plant:
             gps = GpsSample(time_s=t, lat_deg=lat, lon_deg=lon, alt_m=galt, vel_ned_m_s=noisy(period.I_GPS_VEL, vel_ned),
                             eph_m=float(np.hypot(*white[:2])) if s.noise_enabled else 0.1,
                             epv_m=float(white[2]) * 2 if s.noise_enabled else 0.1)
-        R = np.asarray(x[sl_R], float)
-        eul = np.asarray(x[sl_theta], float)
-        lat, lon, talt = self.origin.to_geodetic(*R)
-        truth = StateTruth(time_s=t, lat_deg=lat, lon_deg=lon, alt_m=talt, vel_ned_m_s=vel_ned,
-                           quat_wxyz=quaternion_from_euler(*eul), omega_b_rad_s=np.array(w, copy=True),
-                           accel_b_m_s2=f_imu, airspeed_true_m_s=tas,
-                           airspeed_indicated_m_s=tas * math.sqrt(air.density_kg_m3 / RHO0_KG_M3),
-                           euler_rad=np.array(eul, copy=True))
-        g_b = C @ np.array([0.0, 0.0, self.g])
-        motion = [Vd[sl_v].tolist(), w.tolist(), v.tolist(), Vd[sl_w].tolist(), g_b.tolist()]
-        xc, Vc = np.array(x, dtype=float), np.array(V, dtype=float)
-        q_r, q_l = xc[sl_q_r], xc[sl_q_l]
-        true = np.array([s._tip_specific_force_z(None, "r", q_r, Vc[sl_s_r], Vd[sl_s_r], motion),
-                         s._tip_specific_force_z(None, "l", q_l, Vc[sl_s_l], Vd[sl_s_l], motion),
-                         s.EI_root * float(s.U2_root @ q_r), s.EI_root * float(s.U2_root @ q_l)])
-        meas = noisy(period.I_WING, true).tolist()
-        elastic = ElasticSample(time_s=t, q_r=q_r, q_l=q_l, xi_r=xc[sl_xi_r], xi_l=xc[sl_xi_l], s_r=Vc[sl_s_r],
-                                s_l=Vc[sl_s_l], eta_r=Vc[sl_eta_r], eta_l=Vc[sl_eta_l],
-                                tip_accel_z_r_m_s2=meas[0], tip_accel_z_l_m_s2=meas[1],
-                                root_bending_moment_r_nm=meas[2], root_bending_moment_l_nm=meas[3], **self.aux.tips)
-        self.output = PlantOutput(time_s=t, step=self.step_index, imu=imu, gps=gps, truth=truth, elastic=elastic,
-                                  controls=act.command.copy(), wing=row[period.S_WING:])
+        # the truth and elastic records: built when first read (a --no-truth plant never sends
+        # them), from copies of what they need, so a later step changes nothing of them
+        aux_tips, g_n = self.aux.tips, self.g
+        x_r, V_r, Vd_r, C_r, f_r = x.copy(), V.copy(), Vd.copy(), C.copy(), f_imu.copy()
+        wz = noises[period.I_WING]
+        wing_noise = ((bias[period.I_WING], wz._block[rows[period.I_WING]].copy(), sigma[period.I_WING])
+                      if wz.enabled else None)
+        origin = self.origin
+
+        def truth_record():
+            R = np.asarray(x_r[sl_R], float)
+            eul = np.asarray(x_r[sl_theta], float)
+            lat, lon, talt = origin.to_geodetic(*R)
+            return StateTruth(time_s=t, lat_deg=lat, lon_deg=lon, alt_m=talt, vel_ned_m_s=vel_ned,
+                              quat_wxyz=quaternion_from_euler(*eul), omega_b_rad_s=np.array(V_r[sl_w], copy=True),
+                              accel_b_m_s2=f_r, airspeed_true_m_s=tas,
+                              airspeed_indicated_m_s=tas * math.sqrt(air.density_kg_m3 / RHO0_KG_M3),
+                              euler_rad=np.array(eul, copy=True))
+
+        def elastic_record():
+            v_r, w_r = V_r[sl_v], V_r[sl_w]
+            g_b = C_r @ np.array([0.0, 0.0, g_n])
+            motion = [Vd_r[sl_v].tolist(), w_r.tolist(), v_r.tolist(), Vd_r[sl_w].tolist(), g_b.tolist()]
+            xc, Vc = np.array(x_r, dtype=float), np.array(V_r, dtype=float)
+            q_r, q_l = xc[sl_q_r], xc[sl_q_l]
+            true = np.array([s._tip_specific_force_z(None, "r", q_r, Vc[sl_s_r], Vd_r[sl_s_r], motion),
+                             s._tip_specific_force_z(None, "l", q_l, Vc[sl_s_l], Vd_r[sl_s_l], motion),
+                             s.EI_root * float(s.U2_root @ q_r), s.EI_root * float(s.U2_root @ q_l)])
+            if wing_noise is None:  # Noise.apply with the period's draw
+                meas = np.array(true, dtype=float, copy=True).tolist()
+            else:
+                b, draw, sg = wing_noise
+                meas = (np.asarray(true, float) + b + draw * sg).tolist()
+            return ElasticSample(time_s=t, q_r=q_r, q_l=q_l, xi_r=xc[sl_xi_r], xi_l=xc[sl_xi_l], s_r=Vc[sl_s_r],
+                                 s_l=Vc[sl_s_l], eta_r=Vc[sl_eta_r], eta_l=Vc[sl_eta_l],
+                                 tip_accel_z_r_m_s2=meas[0], tip_accel_z_l_m_s2=meas[1],
+                                 root_bending_moment_r_nm=meas[2], root_bending_moment_l_nm=meas[3], **aux_tips)
+
+        fields = dict(time_s=t, step=self.step_index, imu=imu, gps=gps, controls=act.command.copy(),
+                      wing=row[period.S_WING:])
+        if self.output_filter is None:
+            self.output = PlantOutput._lazy(fields, truth_record, elastic_record)
+        else:  # a filter reads (and may replace) every record
+            self.output = PlantOutput(truth=truth_record(), elastic=elastic_record(), **fields)
         if self.output_filter is not None:
             self.output = self.output_filter(self.output)
         return True
@@ -842,8 +918,9 @@ class Plant:
                            controls=self.actuators.command.copy(), wing=s.wing_sensors.read(kin, x))
 
     def close(self) -> None:
-        """Close the truth recorder (merge to truth.npz)."""
+        """Close the truth recorder (merge to truth.npz), its deferred rows written first."""
         if self.recorder is not None:
+            self.commit_truth()
             self.recorder.close()
 
 
