@@ -36,6 +36,72 @@ else:
     _BLAS_LIMIT = threadpool_limits(limits=1)  # kept for the whole session
 
 
+# ------------------------------------------------------------------ compiled kernels, once
+# On a clean clone numba's on-disk cache is empty, and each process that needs a kernel compiles it
+# (~100 s of one core for the plant's and the analyses' kernels): both xdist workers and the plant
+# subprocesses of their first flights did, all at once.  The process that starts the workers starts
+# tests/warm_kernels.py first (it compiles each kernel once, or loads the cache in a few seconds), and
+# every process waits for it before its first test; what the warm-up does not cover compiles where it
+# is used, as before.  HALE_SITL_TEST_NO_WARMUP=1 skips it.
+_WARMUP_ENV = "HALE_SITL_TEST_WARMUP"
+_WARMUP = {"proc": None, "log": None, "waited": False}
+WARMUP_WAIT_S = 900.0
+"""Bound on the wait (a cold compile takes ~100 s of one core; a loaded machine, several times that)."""
+
+
+def pytest_configure(config):
+    import subprocess
+    import sys
+
+    if hasattr(config, "workerinput"):
+        return
+    if hasattr(config.option, "loadscopereorder"):  # xdist's default sorts the units by their number of tests
+        config.option.loadscopereorder = False  # keep LONGEST_FIRST's order (pytest_collection_modifyitems)
+    if os.environ.get("HALE_SITL_TEST_NO_WARMUP") or _WARMUP_ENV in os.environ:
+        return
+    if not getattr(config.option, "numprocesses", None) or getattr(config.option, "collectonly", False):
+        return  # one process: it compiles what it needs (the same compile, not several at once)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    folder = tempfile.mkdtemp(prefix="hale-sitl-test-warmup-")
+    atexit.register(shutil.rmtree, folder, True)
+    done = os.path.join(folder, "done")
+    log = open(os.path.join(folder, "log.txt"), "w")
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    _WARMUP["proc"] = subprocess.Popen([sys.executable, os.path.join(root, "tests", "warm_kernels.py"), "--done", done],
+                                       stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, cwd=root, env=env)
+    _WARMUP["log"] = log
+    os.environ[_WARMUP_ENV] = done  # the workers (started after this hook) inherit it
+
+
+def _wait_for_warmup():
+    import time
+
+    done = os.environ.get(_WARMUP_ENV)
+    if _WARMUP["waited"] or not done:
+        return
+    _WARMUP["waited"] = True
+    deadline = time.monotonic() + WARMUP_WAIT_S
+    while not os.path.exists(done) and time.monotonic() < deadline:
+        time.sleep(0.1)
+
+
+def pytest_unconfigure(config):
+    proc, log = _WARMUP["proc"], _WARMUP["log"]
+    if proc is not None:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        log.close()
+
+
+def pytest_terminal_summary(terminalreporter):
+    log = _WARMUP["log"]
+    if log is not None:
+        log.flush()
+        lines = [x for x in open(log.name).read().splitlines() if x.strip()]
+        terminalreporter.write_line("numba warm-up (tests/warm_kernels.py): " + (lines[-1] if lines else "no output"))
+
+
 # ------------------------------------------------------------------ shared, read-only set-up
 # Built once per test process (each xdist worker has its own) instead of once per module: the
 # bundled aircraft (~0.5 s), and its trims and linear models at 50 m/s and 18 km (~1 s), which
@@ -82,19 +148,53 @@ def trim50(fa):
 
 
 # ------------------------------------------------------------------ order on two workers
-FIRST_ON_WORKERS = ("test_replay", "test_fly", "test_campaign", "test_hil_loop", "test_estimation")
-"""Modules sent to the xdist workers first: the longest (a grouped module goes to one worker whole, and
-test_fly holds the longest single tests, MAVProxy and MAVSDK flights of 40-80 s).  Sent last, one of
-them kept one worker busy while the other had nothing left to run.  Only the order across modules
-changes, and only under xdist; within a module the tests keep the file's order."""
+LONGEST_FIRST = (
+    "group:campaign_serial",  # the serial reference, then a LocalCluster and a scheduler campaign: ~90 s
+    "group:replay_library",  # the bundled scenario library, short versions: ~75 s
+    "test_fly.py::test_mavproxy_names_the_mode",
+    "test_fly.py::test_mavproxy_three_waypoint_mission",
+    "test_speed_bit_identity.py::test_truth_log_is_the_reference",
+    "test_fly.py::test_mavsdk_sees_home",
+    "test_fly.py::test_paper_sideslip_recovers_on_sensors_alone",
+    "group:hil_loop_flight",
+    "test_replay.py::test_a_mission_is_uploaded",
+    "test_campaign.py::test_resume_after_a_killed_campaign",
+    "group:speed_equivalence_recorded",
+    "test_speed_bit_identity.py::test_kernel_is_the_reference",
+    "test_fly.py::",
+    "test_estimation.py::test_estimated_flight",
+    "test_signing.py::test_mavproxy",
+    "test_mavlink_mavproxy.py::",
+    "test_flutter.py::test_critical_real_part",
+    "test_flutter.py::test_restrained_uniform_wing",
+    "test_batch_loop.py::test_batch_with_nothing",
+    "test_replay.py::test_setpoints",
+    "test_estimation.py::test_stuck",
+)
+"""Work units (a test, or an ``xdist_group`` whose tests share a module fixture) sent to the two xdist
+workers first, longest first (wall times of a suite run on the shared 2-core machine): the longest
+processing time first is what keeps both workers busy to the end; run last, one long flight kept one
+worker busy while the other had nothing left.  Everything else follows in the files' order.  Only the
+order changes, and only under xdist (the workers collect; xdist's reordering by group size is turned
+off in pytest_configure, below)."""
+
+
+def _rank(item):
+    name = item.nodeid.rsplit("/", 1)[-1]
+    mark = item.get_closest_marker("xdist_group")
+    group = "group:" + (mark.args[0] if mark.args else mark.kwargs.get("name", "")) if mark else None
+    for k, key in enumerate(LONGEST_FIRST):
+        if key == group or name.startswith(key):
+            return k
+    return len(LONGEST_FIRST)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    _wait_for_warmup()
 
 
 def pytest_collection_modifyitems(config, items):
     if not hasattr(config, "workerinput"):  # an xdist worker (the controller does not collect)
         return
-
-    def rank(item):
-        name = item.module.__name__.rsplit(".", 1)[-1] if item.module is not None else ""
-        return FIRST_ON_WORKERS.index(name) if name in FIRST_ON_WORKERS else len(FIRST_ON_WORKERS)
-
-    items.sort(key=rank)  # stable
+    items.sort(key=_rank)  # stable: within a rank, the files' order

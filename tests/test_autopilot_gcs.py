@@ -58,13 +58,26 @@ def flight(tmp_path_factory):
     gcs.close()
 
 
-def wait_msg(gcs, kind, cond=lambda m: True, timeout_s=30.0):
+def wait_msg(gcs, kind, cond=lambda m: True, timeout_s=30.0, texts=None):
+    """The first ``kind`` message from now on for which ``cond`` holds (AssertionError after
+    ``timeout_s``); ``texts``: a list that receives every STATUSTEXT read meanwhile."""
     deadline = time.monotonic() + timeout_s
+    want = kind if texts is None else [kind, "STATUSTEXT"]
     while time.monotonic() < deadline:
-        m = gcs.recv_match(type=kind, blocking=True, timeout=0.2)
-        if m is not None and cond(m):
+        m = gcs.recv_match(type=want, blocking=True, timeout=0.2)
+        if m is None:
+            continue
+        if texts is not None and m.get_type() == "STATUSTEXT":
+            texts.append(m.text)
+        if m.get_type() == kind and cond(m):
             return m
-    raise AssertionError(f"no {kind} within {timeout_s} s")
+    raise AssertionError(f"no {kind} within {timeout_s} s" + (f" (STATUSTEXT seen: {texts})" if texts else ""))
+
+
+def wait_text(gcs, needle, texts, timeout_s):
+    """A STATUSTEXT holding ``needle``: one already in ``texts`` (read by an earlier wait), or the next."""
+    if not any(needle in x for x in texts):
+        wait_msg(gcs, "STATUSTEXT", lambda m: needle in m.text, timeout_s=timeout_s, texts=texts)
 
 
 def command(gcs, cmd, *params):
@@ -106,13 +119,22 @@ def test_sensor_silence_is_a_failsafe_and_control_resumes(flight):
     # the first of the module to run -- alone on an xdist worker -- the plant was stopped before it ever
     # sent data, and "HIL sensor data lost" never came.)
     wait_msg(gcs, "NAV_CONTROLLER_OUTPUT", timeout_s=90.0)
+    # The one-off STATUSTEXTs are kept from here on, whatever the wait that reads them: on a loaded
+    # machine the autopilot may call the data lost (and say so) before the test waits for the words;
+    # the repeated HEARTBEAT state is what the test waits on.  Control runs (ACTIVE) before the stop.
+    texts = []
+    wait_msg(gcs, "HEARTBEAT", lambda m: m.get_srcSystem() == 1 and m.system_status == M.MAV_STATE_ACTIVE,
+             timeout_s=30.0, texts=texts)
+    del texts[:]
     plant.send_signal(signal.SIGSTOP)
     try:
-        wait_msg(gcs, "STATUSTEXT", lambda m: "HIL sensor data lost" in m.text, timeout_s=10.0)
         wait_msg(gcs, "HEARTBEAT", lambda m: m.get_srcSystem() == 1 and m.system_status == M.MAV_STATE_CRITICAL,
-                 timeout_s=10.0)
+                 timeout_s=20.0, texts=texts)
+        wait_text(gcs, "HIL sensor data lost", texts, timeout_s=10.0)
     finally:
         plant.send_signal(signal.SIGCONT)
-    wait_msg(gcs, "STATUSTEXT", lambda m: "HIL sensor data back" in m.text, timeout_s=10.0)
+    # no sensor data while the plant is stopped, so no "back" before SIGCONT: the one that comes is this
+    texts = []
     wait_msg(gcs, "HEARTBEAT", lambda m: m.get_srcSystem() == 1 and m.system_status == M.MAV_STATE_ACTIVE,
-             timeout_s=10.0)
+             timeout_s=20.0, texts=texts)
+    wait_text(gcs, "HIL sensor data back", texts, timeout_s=10.0)

@@ -35,6 +35,11 @@ REFERENCE = "tests.test_autopilot_speed_reference"
 SPEEDS = [40.0, 45.0, 50.0, 55.0, 60.0]
 
 
+SHARED = pytest.mark.xdist_group("speed_equivalence_recorded")
+"""The tests of the two recorded flights (``recorded``, a module fixture) run on one xdist worker
+(``--dist loadgroup``): split, both would be flown once in each worker."""
+
+
 def _bench():
     spec = importlib.util.spec_from_file_location("bench_autopilot", ROOT / "tools" / "bench_autopilot.py")
     mod = importlib.util.module_from_spec(spec)
@@ -95,6 +100,7 @@ def _controls(frames: list[bytes]) -> list:
     return [(m.time_usec, tuple(m.controls), m.mode, m.flags) for m in msgs if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
 
 
+@SHARED
 @pytest.mark.parametrize("feedback, recording", [("full", "full"), ("rigid", "full"), ("estimated", "estimated")])
 def test_the_faster_step_sends_and_logs_what_the_frozen_one_does(gains, recorded, feedback, recording, tmp_path):
     from autopilot.log import read_autopilot_log
@@ -119,6 +125,7 @@ def test_the_faster_step_sends_and_logs_what_the_frozen_one_does(gains, recorded
     assert np.ptp(a["cmd_4"]) > 0.01  # the commands moved: the perturbation was flown, not a steady trim
 
 
+@SHARED
 @pytest.mark.parametrize("lost", ["gps", "wing"])
 def test_estimated_feedback_through_lost_sensors_is_the_frozen_one(gains, recorded, lost, tmp_path):
     """Paths a plain flight does not take: GPS lost for 4 s (dead reckoning on airspeed and wind,
@@ -149,6 +156,7 @@ def test_estimated_feedback_through_lost_sensors_is_the_frozen_one(gains, record
         assert np.all(a["sensors_in_use"] > 0)
 
 
+@SHARED
 def test_the_replay_is_the_flight(recorded, gains, tmp_path):
     """The harness itself: replaying a recording in its own feedback answers every period with the
     commands the live autopilot sent (the tlog's HIL_ACTUATOR_CONTROLS)."""

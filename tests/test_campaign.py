@@ -32,9 +32,9 @@ from hale_sitl.campaign.engine import run_campaign  # noqa: E402
 from hale_sitl.campaign.report import severity  # noqa: E402
 from hale_sitl.campaign.spec import CampaignError, load_campaign, parse_campaign  # noqa: E402
 
-pytestmark = pytest.mark.xdist_group("campaign")
-"""One xdist worker runs this module (``--dist loadgroup``): the serial reference campaign (``serial``) is a
-module fixture, built once in each worker that runs a test of the module; split, it is flown twice."""
+SHARED = pytest.mark.xdist_group("campaign_serial")
+"""The tests of the serial reference campaign (``serial``, a module fixture) run on one xdist worker
+(``--dist loadgroup``): split, it would be flown once in each worker.  The other tests go to either."""
 
 SITL = [sys.executable, "-m", "hale_sitl.cli"]
 DASK = str(Path(sys.executable).with_name("dask"))
@@ -194,6 +194,7 @@ def test_grid_range_forms():
 
 
 # ------------------------------------------------------------------ serial, LocalCluster, replay
+@SHARED
 def test_serial_campaign_rows_measure_the_flights(serial):
     out, figures = serial
     rows = _rows(out)
@@ -218,6 +219,7 @@ def test_serial_campaign_rows_measure_the_flights(serial):
     assert {r["passed"] for r in rows} == {True, False}, "the bound should split this sweep"
 
 
+@SHARED
 def test_local_cluster_gives_the_serial_rows_and_one_case_replays_alone(camp_file, serial, tmp_path):
     out = tmp_path / "local"
     r = subprocess.run(SITL + ["campaign", str(camp_file), "--out", str(out), "--workers", "2"],
@@ -243,6 +245,7 @@ def test_local_cluster_gives_the_serial_rows_and_one_case_replays_alone(camp_fil
     assert (out / "replay" / f"case-{k:06d}" / "wing.png").is_file()  # the replay keeps its logs and plots
 
 
+@SHARED
 def test_report_lists_the_worst_cases_with_their_replay_commands(serial):
     out = serial[0]
     text = (out / "report.md").read_text()
@@ -273,6 +276,7 @@ def _stop(p):
     p.wait(timeout=30)
 
 
+@SHARED
 def test_scheduler_and_workers_on_loopback_survive_a_killed_worker(camp_file, serial, tmp_path):
     sfile = tmp_path / "scheduler.json"
     logs = open(tmp_path / "dask.log", "w")
@@ -455,6 +459,7 @@ def test_bad_campaign_file_is_one_line_exit_2_and_creates_nothing(tmp_path, text
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]
 
 
+@SHARED
 def test_a_folder_holding_a_campaign_is_refused_and_kept(camp_file, serial, tmp_path, capsys):
     """In this process (hale_sitl.cli.main, as the command line calls it): a folder is never overwritten,
     --resume needs the same campaign, bad options and cases are one line with exit 2."""

@@ -218,6 +218,10 @@ STEP_M = 2.0
 N_SAMPLES = 2 ** 21  # 4194 km of track, 23.3 h at 50 m/s
 
 
+SHARED = pytest.mark.xdist_group("dryden_long_field")
+"""The tests of the long turbulence record (``long_field``, a module fixture) run on one xdist worker."""
+
+
 @pytest.fixture(scope="module")
 def long_field():
     params = DrydenParameters.high_altitude(18000.0, "severe", span_m=73.3)
@@ -248,6 +252,7 @@ def _analytic_psd_per_hz(component, params, f_hz):
     return 2 * np.pi * phi / V_AIR
 
 
+@SHARED
 @pytest.mark.parametrize("component", ["u", "v", "w", "p"])
 def test_dryden_welch_psd_matches_the_analytic_spectrum(long_field, component):
     """Welch (Hann, 2^13-sample segments, 511 averages) band-averaged over 8 log bands from
@@ -265,6 +270,7 @@ def test_dryden_welch_psd_matches_the_analytic_spectrum(long_field, component):
         assert ratio == pytest.approx(1.0, abs=0.10), f"{component}: band {lo:.3f}-{hi:.3f} Hz ratio {ratio:.3f}"
 
 
+@SHARED
 @pytest.mark.parametrize("component", ["u", "v", "w", "p"])
 def test_dryden_sample_variance_matches_sigma_squared(long_field, component):
     """Var(s^2) ~ (2/X) sigma^4 int rho^2 dxi over a record of length X: int rho^2 = L (u),

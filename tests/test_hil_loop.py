@@ -32,9 +32,9 @@ from hale_sitl.runtime.plant import PlantConfig, make_plant  # noqa: E402
 from hale_sitl.runtime.recorder import read_truth  # noqa: E402
 from hale_sitl.sensors.models import SensorConfig  # noqa: E402
 
-pytestmark = pytest.mark.xdist_group("hil_loop")
-"""One xdist worker runs this module (``--dist loadgroup``): the 60 s lockstep flight (``flight``) is a
-module fixture, built once in each worker that runs a test of the module; split, it is flown twice."""
+SHARED = pytest.mark.xdist_group("hil_loop_flight")
+"""The tests of the 60 s lockstep flight (``flight``, a module fixture) run on one xdist worker
+(``--dist loadgroup``): split, it would be flown once in each worker.  The other tests go to either."""
 
 G = 9.80665
 DT = 0.004
@@ -191,6 +191,7 @@ def col(truth, name):
 
 
 # ------------------------------------------------------------------ tests
+@SHARED
 def test_flight_holds_trim_for_60_s(flight, fa):
     rec, truth, plant, hil, stats = flight
     assert stats.steps == int(FLIGHT_S / DT) and stats.lockstep_resends == 0
@@ -209,6 +210,7 @@ def test_flight_holds_trim_for_60_s(flight, fa):
     assert col(truth, "X")[-1] == pytest.approx(50.0 * FLIGHT_S, rel=1e-4)
 
 
+@SHARED
 def test_message_rates_and_times(flight):
     rec = flight[0]
     n = int(FLIGHT_S / DT)
@@ -222,6 +224,7 @@ def test_message_rates_and_times(flight):
     assert len(asked) >= 1 and np.all(asked[:, 1] == MAV_RESULT_ACCEPTED)  # SET_MESSAGE_INTERVAL accepted
 
 
+@SHARED
 def test_gps_advances_at_flight_speed_and_matches_truth(flight):
     rec, truth, plant = flight[:3]
     o = plant.origin
@@ -245,6 +248,7 @@ def test_gps_advances_at_flight_speed_and_matches_truth(flight):
     assert np.all(g[:, 9] == 3)
 
 
+@SHARED
 def test_air_data_and_imu_units(flight):
     rec, truth, plant = flight[:3]
     s = rec["sensor"][::250]  # one a second
@@ -270,6 +274,7 @@ def test_air_data_and_imu_units(flight):
     np.testing.assert_allclose(s[:, 9], 0.21 * np.sin(th) + 0.42 * np.cos(th), atol=1e-6)
 
 
+@SHARED
 def test_state_quaternion_and_elastic_match_truth(flight, fa):
     rec, truth = flight[:2]
     q = rec["state"][::100]
@@ -320,6 +325,7 @@ def test_bad_datagrams_on_the_hil_port_are_dropped_and_counted(tmp_path, fa):
     assert abs(col(truth, "Z")[-1]) < 0.01  # the garbage never reached the actuators
 
 
+@SHARED
 def test_tlog_records_both_directions(flight):
     from pymavlink import mavutil
 
@@ -369,6 +375,7 @@ def periods(rec):
     return out
 
 
+@SHARED
 def test_hil_sensor_is_the_last_message_of_its_period(flight):
     rec = flight[0]
     per = periods(rec)

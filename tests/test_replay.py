@@ -21,9 +21,9 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.xdist_group("replay")
-"""One xdist worker runs this module (``--dist loadgroup``): the bundled library (``library``, ~75 s of flights) is a
-module fixture, built once in each worker that runs a test of the module; split, it is flown twice."""
+SHARED = pytest.mark.xdist_group("replay_library")
+"""The tests of the bundled library's replay (``library``, ~75 s of flights, a module fixture) run on one
+xdist worker (``--dist loadgroup``): split, it would be flown once in each worker.  The others go to either."""
 
 ROOT = Path(__file__).resolve().parents[1]
 BUNDLED = sorted((ROOT / "scenarios").glob("*.toml"))
@@ -116,6 +116,7 @@ def library(tmp_path_factory):
     return {"files": files, "out": out, "junit": junit, "result": r, "doc": doc, "src": src}
 
 
+@SHARED
 def test_every_bundled_scenario_meets_its_expectation(library):
     r, doc = library["result"], library["doc"]
     assert doc is not None, r.stderr[-2000:]
@@ -144,6 +145,7 @@ def test_every_bundled_scenario_meets_its_expectation(library):
     assert by["link_outage"]["link"]["outage_dropped"] > 300  # 1.5 s of both directions
 
 
+@SHARED
 def test_junit_names_every_scenario(library):
     root = ET.parse(library["junit"]).getroot()
     cases = root.findall("testcase")
@@ -151,6 +153,7 @@ def test_junit_names_every_scenario(library):
     assert root.get("failures") == "0" and not root.findall("testcase/failure")
 
 
+@SHARED
 def test_determinism_across_runs_and_jobs_and_exit_status(library, tmp_path):
     """Two scenarios again with --jobs 1 (truth logs identical to the --jobs 2 run, bit
     for bit), with a third whose bound cannot be met: exit status 1, a JUnit failure."""
