@@ -5,14 +5,17 @@
 
 What issue 13 asks ("green ten times in a row") takes hours on a 2-core machine, so it is a tool and
 not a test.  Wall times on a shared machine mean little without the load: each line gives the 1-minute
-load average before and after the run.  Exit status 0 when every run passed.  Each run's output is kept
-in --out (default: a new temporary folder) for the runs that failed.
+load average before and after the run, and the ids of the tests that failed or errored; at the end, the
+wall-time range and how often each test failed.  It stops at the first failed run unless --keep-going.
+Exit status 0 when every run passed.  Each failed run's output is kept in --out (default: a new
+temporary folder).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -37,7 +40,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, "-m", "pytest", *(args.pytest_args or README_ARGS)]
     print("command:", " ".join(cmd), "| output in", out, flush=True)
-    failed = 0
+    failed, walls, by_test = 0, [], {}
     for k in range(1, args.runs + 1):
         load0 = os.getloadavg()[0]
         t0 = time.monotonic()
@@ -45,15 +48,39 @@ def main(argv=None) -> int:
         with open(log, "w") as f:
             r = subprocess.run(cmd, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         wall = time.monotonic() - t0
-        lines = [x for x in log.read_text().splitlines() if x.strip()]
+        walls.append(wall)
+        text = log.read_text()
+        lines = [x for x in text.splitlines() if x.strip()]
+        bad = failed_tests(text)
         print(f"run {k}: {wall:7.1f} s wall, load {load0:.2f} -> {os.getloadavg()[0]:.2f}, exit {r.returncode}: "
               f"{lines[-1] if lines else '(no output)'}", flush=True)
+        for test in bad:
+            by_test.setdefault(test, []).append(k)
+            print(f"    {test}", flush=True)
         if r.returncode != 0:
             failed += 1
+            print(f"    output: {log}", flush=True)
             if not args.keep_going:
                 break
-    print(f"{failed} failed run(s)", flush=True)
+        else:
+            log.unlink()  # kept only for the runs that failed
+    runs = len(walls)
+    print(f"{runs - failed} of {runs} run(s) passed; wall time min {min(walls):.1f} s, mean "
+          f"{sum(walls) / runs:.1f} s, max {max(walls):.1f} s", flush=True)
+    for test, ks in sorted(by_test.items(), key=lambda kv: -len(kv[1])):
+        print(f"  failed in {len(ks)} of {runs} run(s) (runs {', '.join(map(str, ks))}): {test}", flush=True)
     return 1 if failed else 0
+
+
+def failed_tests(text: str) -> list[str]:
+    """The test ids of pytest's short summary lines ``FAILED id - why`` and ``ERROR id - why`` (with -ra,
+    which pyproject's addopts sets)."""
+    out = []
+    for line in text.splitlines():
+        m = re.match(r"(FAILED|ERROR) (tests/\S+)", line)
+        if m:
+            out.append(f"{m.group(1)} {m.group(2)}")
+    return out
 
 
 if __name__ == "__main__":
