@@ -48,6 +48,29 @@ def fly(gains, log_dir, *extra, timeout_s=240.0):
     return json.loads(lines[-1]), p
 
 
+def end_when(proc, log_dir, reached, then_s, poll_s=0.5):
+    """Let `hale-sitl fly` (``proc``) fly on for ``then_s`` seconds of simulation time after
+    ``reached(truth)`` first holds on the truth log written so far, then SIGTERM it (it ends both
+    processes and closes the logs); a flight where it never holds ends at its ``--duration``.
+    Returns the whole truth log."""
+    t_end = None
+    while proc.poll() is None:
+        time.sleep(poll_s)
+        try:
+            d = read_truth(log_dir, mmap=True)
+        except (OSError, ValueError, KeyError):  # not written yet
+            continue
+        if not len(d["t"]):
+            continue
+        if t_end is None and reached(d):
+            t_end = float(d["t"][-1]) + then_s
+        if t_end is not None and d["t"][-1] >= t_end:
+            proc.terminate()
+            break
+    proc.wait(timeout=60)
+    return read_truth(log_dir)
+
+
 def test_autopilot_imports_nothing_of_the_plant():
     """Flight software: the model, the plant, the analyses and the sensor models stay out."""
     code = ("import sys, autopilot.main as m, autopilot.estimator; "
@@ -211,6 +234,14 @@ class MavproxySession:
     def send(self, cmd):
         self.mav.send(cmd)
 
+    def finish_when(self, reached, then_s):
+        """The flight's truth log, ended ``then_s`` seconds of simulation time after ``reached(truth)``
+        first holds (:func:`end_when`), or at its duration."""
+        try:
+            return end_when(self.fly, self.log_dir, reached, then_s)
+        finally:
+            self.close()
+
     def finish(self, timeout_s=300):
         try:
             self.fly.wait(timeout=timeout_s)
@@ -252,11 +283,22 @@ def _ne_to_latlon(north_m, east_m, lat0=47.397742, lon0=8.545594):
     return lat0 + math.degrees(north_m / r), lon0 + math.degrees(east_m / (r * math.cos(math.radians(lat0))))
 
 
+def _at_altitude_and_loiter_circle(d):
+    """The guided flight's two goals reached: within 5 m of the new altitude, and the loiter circle."""
+    h = ALT - d["x"][-1, 2]
+    return abs(h - (ALT + 100.0)) < 5.0 and np.hypot(d["x"][:, 0], d["x"][:, 1] - 2500.0).min() < 1700.0
+
+
 @needs_mavproxy
 def test_mavproxy_names_the_mode_arms_climbs_and_flies_a_guided_target(gains, tmp_path):
     """MAVProxy names the mode (ArduPlane's numbers, GENERIC autopilot), arms, switches to
     GUIDED; `changealt_abs` 100 m up is flown within the climb limit without overshoot, and
-    `guided LAT LON ALT` 2.5 km east is flown to (then loitered around)."""
+    `guided LAT LON ALT` 2.5 km east is flown to (then loitered around).
+
+    The flight ends 15 s of simulation time after both are reached (the altitude within 5 m of the
+    target at t ~ 120 s, the loiter circle at ~ 45 s; the fixed 160 s it flew before ran ~25 s more of
+    loitering at the new altitude), or at 160 s if they never are: the checks below see the whole
+    climb, its approach to the target altitude and 15 s held there."""
     lat, lon = _ne_to_latlon(0.0, 2500.0)
     s = MavproxySession(gains, tmp_path, 160)
     try:
@@ -271,10 +313,11 @@ def test_mavproxy_names_the_mode_arms_climbs_and_flies_a_guided_target(gains, tm
     except BaseException:
         s.close()
         raise
-    d = s.finish()
+    d = s.finish_when(_at_altitude_and_loiter_circle, then_s=15.0)
     h = ALT - d["x"][:, 2]
     assert h.max() < ALT + 110.0  # no overshoot beyond 10 m
-    assert abs(h[-1] - (ALT + 100.0)) < 5.0, h[-1]
+    held = d["t"] >= d["t"][-1] - 15.0  # the last 15 s: at the target altitude, and staying there
+    assert np.all(np.abs(h[held] - (ALT + 100.0)) < 5.0), (h[held].min(), h[held].max(), d["t"][-1])
     climb_1s = np.diff(h[::500])  # truth at 500 Hz: metres per second of flight
     # CLMB_MAX 1.5 m/s; catching up a lag of the reference and the roll reversal at the loiter entry
     # (less lift needed as the bank comes off) add < 0.5 m/s on truth feedback (1.83 measured) and
@@ -396,7 +439,10 @@ def test_mavsdk_sees_home_in_air_arms_and_flies_goto(gains, tmp_path):
         target = (lat, home.longitude_deg + 3000.0 / (111320.0 * math.cos(math.radians(lat))), ALT + 50.0)
         Action(system).goto_location(target[0], target[1], target[2], 0.0)
         ints = {p.name: p.value for p in params.int_params}
-        fly_proc.wait(timeout=300)
+        # on for 70 s of simulation time after the loiter circle is reached (at t ~ 51 s; the fixed 150 s
+        # flown before were ~30 s more of loitering), or to the 150 s if it never is
+        end_when(fly_proc, log_dir, lambda d: np.hypot(d["x"][:, 0], d["x"][:, 1] - 3000.0).min() < 1800.0,
+                 then_s=70.0)
     finally:
         if fly_proc.poll() is None:
             fly_proc.terminate()
