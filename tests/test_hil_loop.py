@@ -485,7 +485,11 @@ def test_a_restarted_autopilot_closes_the_loop_again(tmp_path, fa, transport):
     first.start()
     second.start()
     try:
-        loop = RunLoop(plant, "lockstep", hil=hil, connect_timeout_s=30.0, lockstep_timeout_s=0.3,
+        # lockstep_timeout_s 1 s: the first autopilot's death is noticed 1 s after it; 0.3 s was also reached
+        # by the live first autopilot when a loaded machine did not run it that long (a silence and a return
+        # more in the notes).  The second joins 0.6 s after the death, before the notice, and gets the
+        # unanswered period as the silence begins (the plant re-sends at once, then to every peer).
+        loop = RunLoop(plant, "lockstep", hil=hil, connect_timeout_s=30.0, lockstep_timeout_s=1.0,
                        stall_timeout_s=30.0, notice=notes.append)
         stats = loop.run(2.0)
     finally:
