@@ -41,8 +41,8 @@ else:
 # (~100 s of one core for the plant's and the analyses' kernels): both xdist workers and the plant
 # subprocesses of their first flights did, all at once.  The process that starts the workers starts
 # tests/warm_kernels.py first (it compiles each kernel once, or loads the cache in a few seconds), and
-# every process waits for it before its first test; what the warm-up does not cover compiles where it
-# is used, as before.  HALE_SITL_TEST_NO_WARMUP=1 skips it.
+# every worker waits for it before its first test (its collection meanwhile); what the warm-up does not
+# cover compiles where it is used, as before.  HALE_SITL_TEST_NO_WARMUP=1 skips it.
 _WARMUP_ENV = "HALE_SITL_TEST_WARMUP"
 _WARMUP = {"proc": None, "log": None, "waited": False}
 WARMUP_WAIT_S = 900.0
@@ -68,7 +68,8 @@ def pytest_configure(config):
     log = open(os.path.join(folder, "log.txt"), "w")
     env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
     _WARMUP["proc"] = subprocess.Popen([sys.executable, os.path.join(root, "tests", "warm_kernels.py"), "--done", done],
-                                       stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, cwd=root, env=env)
+                                       stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, cwd=root, env=env,
+                                       start_new_session=True)  # its process group: it and its second part
     _WARMUP["log"] = log
     os.environ[_WARMUP_ENV] = done  # the workers (started after this hook) inherit it
 
@@ -88,8 +89,13 @@ def _wait_for_warmup():
 def pytest_unconfigure(config):
     proc, log = _WARMUP["proc"], _WARMUP["log"]
     if proc is not None:
-        if proc.poll() is None:
-            proc.kill()
+        if proc.poll() is None:  # the session ended first (Ctrl-C): end both of its processes
+            import signal
+
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
         proc.wait()
         log.close()
 
@@ -190,7 +196,9 @@ def _rank(item):
 
 
 @pytest.hookimpl(tryfirst=True)
-def pytest_runtest_setup(item):
+def pytest_runtestloop(session):
+    """Each process that runs tests (an xdist worker, after its collection) waits for the warm-up
+    first; the wait is not counted in a test's duration."""
     _wait_for_warmup()
 
 
