@@ -1,0 +1,134 @@
+"""The compiled right-hand side and its parts, inside numba (thread CPU time, best of 5), and the
+compiled sensor period (``period.run_periods``, sensors on, no truth log) per period: where the
+rhs's microseconds go (issue 9).  One JSON line.
+
+Usage: ``PYTHONPATH=TREE python tools/bench_rhs.py`` (any tree with the compiled periods; compare
+trees A/B alternating, the figures are CPU time of this thread so load matters less).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+
+def _best_us(many, args, n):
+    many(*args, 2)
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.thread_time()
+        many(*args, n)
+        best = min(best, (time.thread_time() - t0) / n * 1e6)
+    return round(best, 3)
+
+
+def main() -> int:
+    import numba
+
+    import hale_sitl
+    from hale_sitl.model import dynamics
+    from hale_sitl.model.model import FlexibleAircraft
+    from hale_sitl.runtime.plant import PlantConfig, make_plant
+
+    fa = FlexibleAircraft.from_file()
+    mt = fa.tensors
+    plant = make_plant(PlantConfig(), fa=fa)
+    k = dynamics.compiled()
+    x, u, env = plant.x.copy(), plant.trim.u0.copy(), plant.env.copy()
+    x = x + np.random.default_rng(1).normal(size=x.size) * 1e-3  # a generic state (no exact zeros)
+    V = k.velocities(x, mt)
+    rhs, loads, factor, solve, kgrad, xdot_f, motion = (k.rhs, k._loads, k.mass_factor, k.mass_solve,
+                                                         k.kinetic_gradient, k._xdot, k.motion)
+    dcm = k._dcm
+    iq, ip, it = mt.i_q, mt.i_p, mt.i_theta
+    nb2, nt2 = mt.nb2, mt.nt2
+
+    @numba.njit
+    def m_rhs(x, u, env, mt, n):
+        s = 0.0
+        for _ in range(n):
+            s += rhs(0.0, x, u, env, mt)[0]
+        return s
+
+    @numba.njit
+    def m_loads(x, V, u, env, mt, n):
+        s = 0.0
+        C = dcm(np.cos(x[it]), np.sin(x[it]), np.cos(x[it + 1]), np.sin(x[it + 1]), np.cos(x[it + 2]),
+                np.sin(x[it + 2]))
+        for _ in range(n):
+            F, M, Q, Th = loads(C, V[0:3], V[3:6], x[iq:iq + nb2], V[6:6 + nb2], x[iq + nb2:iq + nb2 + nt2],
+                                V[6 + nb2:], u, env, mt)
+            s += F[0]
+        return s
+
+    @numba.njit
+    def m_factor_solve(x, mt, n):
+        s = 0.0
+        for _ in range(n):
+            s += solve(factor(x[iq:iq + nb2], mt), x[ip:], mt)[0]
+        return s
+
+    @numba.njit
+    def m_kgrad(x, V, mt, n):
+        s = 0.0
+        for _ in range(n):
+            s += kgrad(x[iq:iq + nb2], V, mt)[0]
+        return s
+
+    @numba.njit
+    def m_xdot(x, V, u, env, mt, n):
+        s = 0.0
+        for _ in range(n):
+            s += xdot_f(x, V, u, env, mt)[0]
+        return s
+
+    @numba.njit
+    def m_motion(x, u, env, mt, n):
+        s = 0.0
+        for _ in range(n):
+            s += motion(0.0, x, u, env, mt)[0][0]
+        return s
+
+    @numba.njit
+    def m_trig(a, n):  # the strips' transcendentals alone: arctan, sin, cos of 60 arguments
+        s = 0.0
+        for _ in range(n):
+            for j in range(a.shape[0]):
+                al = np.arctan(a[j]) + 0.001 * j
+                s += np.sin(al) + np.cos(al)
+        return s
+
+    n = 20000
+    res = {"tree": str(os.path.dirname(os.path.dirname(os.path.abspath(hale_sitl.__file__)))),
+           "load": list(os.getloadavg()),
+           "rhs_us": _best_us(m_rhs, (x, u, env, mt), n),
+           "xdot_us": _best_us(m_xdot, (x, V, u, env, mt), n),
+           "loads_us": _best_us(m_loads, (x, V, u, env, mt), n),
+           "factor_solve_us": _best_us(m_factor_solve, (x, mt), n),
+           "kinetic_gradient_us": _best_us(m_kgrad, (x, V, mt), n),
+           "motion_us": _best_us(m_motion, (x, u, env, mt), n // 2),
+           "strip_trig_60_us": _best_us(m_trig, (np.linspace(-0.2, 0.2, mt.n_strips),), n)}
+    res["period_us"] = period_us(plant)
+    res["load_after"] = list(os.getloadavg())
+    print(json.dumps(res))
+    return 0
+
+
+def period_us(plant, sim_s=4.0):
+    """Thread CPU us per sensor period of ``Plant.run`` (sensors on, no truth log), best of 3."""
+    plant.run(0.2)
+    periods = int(round(sim_s / plant.dt))
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.thread_time()
+        plant.run(sim_s)
+        best = min(best, (time.thread_time() - t0) / periods * 1e6)
+    return round(best, 2)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
