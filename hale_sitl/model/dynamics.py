@@ -778,10 +778,11 @@ def compiled():
     return _COMPILED
 
 
-def njit_functions(names, ns: dict, module: str):
+def njit_functions(names, ns: dict, module: str, options: dict | None = None):
     """numba-compile the functions ``names`` of namespace ``ns`` (a copy of their module's
     globals, with any compiled callees put in by the caller) so that they call each other
-    compiled; the pure-Python originals stay as they are.  Returns them as attributes."""
+    compiled; the pure-Python originals stay as they are.  ``options``: extra ``numba.njit``
+    options by function name (e.g. ``inline="always"``).  Returns them as attributes."""
     import types
 
     import numba
@@ -792,6 +793,6 @@ def njit_functions(names, ns: dict, module: str):
         clone = types.FunctionType(f.__code__, ns, name, f.__defaults__, f.__closure__)
         clone.__module__ = module
         clone.__qualname__ = name
-        ns[name] = numba.njit(cache=True)(clone)
+        ns[name] = numba.njit(cache=True, **(options or {}).get(name, {}))(clone)
         setattr(out, name, ns[name])
     return out

@@ -344,31 +344,30 @@ def run_periods(n_periods, k0, x, u, target, klag, dmax, wind, env, mt, pc, draw
     (``u_out``) and sensor row (``samples_out``, when ``with_sensors``; ``filtered``, the wing
     filter's state, is updated in place).  Returns (periods done, status, env of the last state
     done): a period that may cross a bound is not done (status :data:`STATUS_STATE` or
-    :data:`STATUS_AIR`, the plant's exact checks take it).  The stages of :func:`_period` (the
-    one-period kernel of ``Plant.step``), written out here: a call of it per period passes the
-    tensors and constants (~100 arrays, each referenced and released), ~2.5 % of a period, and
-    inlined it makes the loop slower still; both are checked against the per-period path bit for
-    bit (tests/test_compiled_period.py)."""
-    n_sub, h = pc.n_sub, pc.h
+    :data:`STATUS_AIR`, the plant's exact checks take it).  Stage 1 (the actuators) here, stages
+    2-6 by :func:`_period`, the one-period kernel of ``Plant.step`` (one code for both paths: the
+    white draw of period ``p`` is row ``p`` of each sensor's draws, the GPS's row the fixes so far)."""
+    n_sub = pc.n_sub
     n_in = u.shape[0]
+    m = x.shape[0]
     xc = x.copy()
     uc = u.copy()
     un = np.empty(n_in)
     env_c = env.copy()
     env_n = env.copy()
-    n_wing = pc.w_U.shape[0]
-    f_imu = np.empty(3)
-    g_b = np.empty(3)
-    vd = np.empty(3)
-    w = np.empty(3)
-    v = np.empty(3)
-    wd = np.empty(3)
-    i_gps = 0
-    m = xc.shape[0]
     traj = np.empty((n_sub, m))
     V_rows = np.empty((n_sub, mt.nV))
-    V_c = velocities(xc, mt)  # then the auxiliary stage's V of each period's new state: the same numbers
-    xdot_c = np.zeros(m)  # the auxiliary stage's x_dot of the state (valid from the second period on)
+    # the auxiliary stage's V, x_dot of the period's new state, which the next period starts from
+    # (V_c = V_o, xdot_c = xdot_o: _period reads them before it writes them)
+    V_c = velocities(xc, mt)
+    xdot_c = np.zeros(m)  # valid from the second period on
+    Vd_o = np.empty(mt.nV)
+    C_o = np.empty((3, 3))
+    air_o = np.empty(3)
+    f_o = np.empty(3)
+    rows = np.zeros(len(NOISE_SENSORS), np.int64)
+    no_row = np.empty(S_WING + pc.w_U.shape[0])
+    i_gps = 0
     for p in range(n_periods):
         k = k0 + p
         # 1. actuators (ActuatorModel.advance without faults)
@@ -379,124 +378,27 @@ def run_periods(n_periods, k0, x, u, target, klag, dmax, wind, env, mt, pc, draw
             elif du > dmax[i]:
                 du = dmax[i]
             un[i] = uc[i] + du
-        # 2. integration from t = k n_sub h (Plant.step's time of the period's start)
-        t = (k * n_sub) * h
-        # the auxiliary stage's x_dot is the first RK4 stage when the inputs did not change (bit for
-        # bit: held commands settle to a fixed point of the lag within a few periods)
-        same = p > 0
-        for i in range(n_in):
-            if not (un[i] == uc[i] and math.copysign(1.0, un[i]) == math.copysign(1.0, uc[i])):
-                same = False
-        rk4_steps(t, xc, V_c, un, env_c, mt, h, n_sub, traj, V_rows, xdot_c, same)
-        xn = traj[n_sub - 1]
-        # 3. checks of the state alone (screens; the plant's checks decide)
-        for i in range(xn.shape[0]):
-            if not math.isfinite(xn[i]):
-                return p, STATUS_STATE, env_c
-        lim_d = pc.tip_deflection_limit_m * (1.0 - CHECK_MARGIN)
-        lim_t = pc.tip_twist_limit_rad * (1.0 - CHECK_MARGIN)
-        for c in range(4):
-            tv = 0.0
-            for i in range(xn.shape[0]):
-                tv += xn[i] * pc.tip_map[i, c]
-            if abs(tv) > (lim_d if c < 2 else lim_t):
-                return p, STATUS_STATE, env_c
-        if abs(xn[pc.i_pitch]) > pc.pitch_limit_rad * (1.0 - CHECK_MARGIN):
-            return p, STATUS_STATE, env_c
-        alt = pc.origin_alt_m - xn[pc.i_Z]
-        fi = (alt - pc.isa_lo) / pc.isa_step
-        ii = math.floor(fi)
-        if not (pc.isa_h_lo < alt < pc.isa_h_hi and 0 <= ii < pc.isa_rho.shape[0] - 1):
-            return p, STATUS_STATE, env_c
-        # 4. environment at the new state (IsaTable.__call__, environment_vector)
-        wf = fi - ii
-        rho = pc.isa_rho[ii] + wf * (pc.isa_rho[ii + 1] - pc.isa_rho[ii])
-        a_snd = pc.isa_a[ii] + wf * (pc.isa_a[ii + 1] - pc.isa_a[ii])
-        p_air = pc.isa_p[ii] + wf * (pc.isa_p[ii + 1] - pc.isa_p[ii])
-        T_air = pc.isa_T[ii] + wf * (pc.isa_T[ii + 1] - pc.isa_T[ii])
-        env_n[ENV_RHO] = rho
-        env_n[ENV_SOUND_SPEED] = a_snd
-        env_n[ENV_G] = pc.g
-        for i in range(3):
-            env_n[ENV_WIND + i] = wind[i]
-        # 5. the auxiliary stage and its checks
-        t_new = (k * n_sub + n_sub) * h
-        xdot, V, Vd, C, air_b = auxiliary(t_new, xn, un, env_n, mt)
-        tas = math.sqrt(air_b[0] * air_b[0] + air_b[1] * air_b[1] + air_b[2] * air_b[2])
-        v_stall = math.sqrt(2.0 * pc.weight_n / (rho * pc.wing_area_m2 * pc.cl_max_stall))
-        if not tas >= pc.stall_fraction * v_stall * (1.0 + CHECK_MARGIN):
-            return p, STATUS_AIR, env_c
-        if tas / a_snd >= pc.mach_limit * (1.0 - CHECK_MARGIN):
-            return p, STATUS_AIR, env_c
+        for i in range(len(NOISE_SENSORS)):
+            rows[i] = i_gps if i == I_GPS_POS or i == I_GPS_VEL else p
+        status = _period(k, xc, V_c, xdot_c, uc, p > 0, un, env_c, wind, mt, pc, draws, rows, bias, sigma, noise_on,
+                         filtered, with_sensors, traj, V_rows, env_n, xdot_c, V_c, Vd_o, C_o, air_o, f_o,
+                         samples_out[p] if with_sensors else no_row)
+        if status != STATUS_DONE:
+            return p, status, env_c
         # the period is done: commit
         for i in range(n_sub):
             traj_out[p * n_sub + i] = traj[i]
         if with_velocities:  # V of every physics step: the RK4 steps' first stages', the auxiliary stage's
             for i in range(n_sub - 1):
                 V_out[p * n_sub + i] = V_rows[i]
-            V_out[p * n_sub + n_sub - 1] = V
+            V_out[p * n_sub + n_sub - 1] = V_c
         for i in range(n_in):
             uc[i] = un[i]
             u_out[p, i] = un[i]
-        xc[:] = xn
+        xc[:] = traj[n_sub - 1]
         env_c[:] = env_n
-        V_c = V
-        xdot_c[:] = xdot
-        if not with_sensors:
-            continue
-        # 6. sensors (SensorSuite.kinematics, gps, imu, elastic, wing_sensors.read)
-        row = samples_out[p]
-        for i in range(3):
-            g_b[i] = C[i, 2] * pc.g  # C @ (0, 0, g)
-            vd[i] = Vd[pc.iV_v[i]]
-            w[i] = V[pc.iV_w[i]]
-            v[i] = V[pc.iV_v[i]]
-            wd[i] = Vd[pc.iV_w[i]]
-        _specific_force3(vd, w, v, wd, g_b, pc.r_imu, f_imu)
-        if (k + 1) % pc.gps_every == 0:
-            dg, dv = draws[I_GPS_POS], draws[I_GPS_VEL]
-            for i in range(3):
-                row[S_GPS_POS + i] = _noisy(xn[pc.ix_R[i]], dg, i_gps, i, bias[I_GPS_POS], sigma[I_GPS_POS],
-                                            noise_on[I_GPS_POS])
-                vn = C[0, i] * v[0] + C[1, i] * v[1] + C[2, i] * v[2]  # C^T v
-                row[S_GPS_VEL + i] = _noisy(vn, dv, i_gps, i, bias[I_GPS_VEL], sigma[I_GPS_VEL], noise_on[I_GPS_VEL])
+        if with_sensors and (k + 1) % pc.gps_every == 0:
             i_gps += 1
-        else:
-            for i in range(6):
-                row[S_GPS_POS + i] = np.nan
-        row[S_BARO] = _noisy(p_air, draws[I_BARO], p, 0, bias[I_BARO], sigma[I_BARO], noise_on[I_BARO])
-        for i in range(3):
-            row[S_ACCEL + i] = _noisy(f_imu[i], draws[I_ACCEL], p, i, bias[I_ACCEL], sigma[I_ACCEL], noise_on[I_ACCEL])
-            row[S_GYRO + i] = _noisy(w[i], draws[I_GYRO], p, i, bias[I_GYRO], sigma[I_GYRO], noise_on[I_GYRO])
-            mv = C[i, 0] * pc.m_ned[0] + C[i, 1] * pc.m_ned[1] + C[i, 2] * pc.m_ned[2]
-            row[S_MAG + i] = _noisy(mv, draws[I_MAG], p, i, bias[I_MAG], sigma[I_MAG], noise_on[I_MAG])
-        q_dyn = 0.5 * rho * tas * tas
-        row[S_DIFF] = _noisy(q_dyn, draws[I_DIFF], p, 0, bias[I_DIFF], sigma[I_DIFF], noise_on[I_DIFF])
-        row[S_TEMP] = _noisy(T_air, draws[I_TEMP], p, 0, bias[I_TEMP], sigma[I_TEMP], noise_on[I_TEMP]) - KELVIN
-        # ELASTIC: tip accelerometers and root gauges
-        nb = pc.ix_q_r.shape[0]
-        qr, ql, sr, sl, sdr, sdl = np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb)
-        for j in range(nb):
-            qr[j], ql[j] = xn[pc.ix_q_r[j]], xn[pc.ix_q_l[j]]
-            sr[j], sl[j] = V[pc.iV_s_r[j]], V[pc.iV_s_l[j]]
-            sdr[j], sdl[j] = Vd[pc.iV_s_r[j]], Vd[pc.iV_s_l[j]]
-        mr = 0.0
-        ml = 0.0
-        for j in range(nb):
-            mr += pc.U2_root[j] * qr[j]
-            ml += pc.U2_root[j] * ql[j]
-        el = (_tip_force_z(pc, pc.Ct_r, qr, sr, sdr, vd, w, v, wd, g_b),
-              _tip_force_z(pc, pc.Ct_l, ql, sl, sdl, vd, w, v, wd, g_b), pc.EI_root * mr, pc.EI_root * ml)
-        for i in range(4):
-            row[S_ELASTIC + i] = _noisy(el[i], draws[I_WING], p, i, bias[I_WING], sigma[I_WING], noise_on[I_WING])
-        # wing sensors: true readings -> low-pass -> bias + white noise (WingSensors.read)
-        if n_wing:
-            true = _readings_kernel(xn, V, Vd, w, wd, v, vd, g_b, pc.w_iq, pc.w_ixi, pc.w_is, pc.w_ieta, pc.w_U,
-                                    pc.w_U1, pc.w_c_tw, pc.w_twist, pc.w_EIU2, pc.w_ez, pc.w_r0, pc.w_Ct, pc.w_accel)
-            for i in range(n_wing):
-                filtered[i] += pc.wing_alpha[i] * (true[i] - filtered[i])
-                row[S_WING + i] = _noisy(filtered[i], draws[I_WING_SET], p, i, bias[I_WING_SET], sigma[I_WING_SET],
-                                         noise_on[I_WING_SET])
     return n_periods, STATUS_DONE, env_c
 
 
@@ -523,6 +425,12 @@ _COMPILED = None
 _FUNCTIONS = ("_noisy", "_specific_force3", "_tip_force_z", "_period", "run_periods", "make_holder",
               "step_period")
 
+_OPTIONS = {"_period": {"inline": "always"}}
+"""``_period`` inlined (numba IR) into its two callers, :func:`run_periods`'s loop and
+:func:`step_period`: as a call it passes the tensors and the run's constants (~100 arrays) once per
+period, which made the batch loop ~10 % slower than its stages written out in the loop (measured,
+tools/bench_rhs.py); inlined it is as fast, and the stages are written once."""
+
 
 def compiled():
     """:func:`run_periods` and its helpers compiled by numba (cached on disk), in a namespace where
@@ -537,7 +445,7 @@ def compiled():
         ns = dict(globals())
         ns.update(rk4_steps=k.rk4_steps, velocities=k.velocities, auxiliary=k.auxiliary,
                   _readings_kernel=wing._compiled_kernel())
-        out = dynamics.njit_functions(_FUNCTIONS, ns, __name__)
+        out = dynamics.njit_functions(_FUNCTIONS, ns, __name__, _OPTIONS)
         _drop_stale_cache([ns[name] for name in _FUNCTIONS], wing)
         _COMPILED = out
     return _COMPILED
