@@ -264,61 +264,50 @@ def kinetic_gradient(qb, V, mt):
     nq, nV, w0 = mt.nb2, mt.nV, mt.V_w
     m = 3 * nV
     zero = 0.0 * (np.sum(qb) + V[0])  # complex when q or V is
-    W = np.full(m, zero)
+    rows = mt.kg_rows  # sum s: Rq2 row j nq + k (j <= k) for s < n2, then Rq1 row j
+    n2 = nq * (nq + 1) // 2
+    n_sums = n2 + nq
+    buf = np.full(m + n_sums + nq, zero)  # W, the sums, g: one allocation
+    W, out, g = buf[0:m], buf[m:m + n_sums], buf[m + n_sums:]
     for r in range(3):
         wr = V[w0 + r]
         for c in range(nV):
             W[r * nV + c] = wr * V[c] * (0.5 if w0 <= c < w0 + 3 else 1.0)
-    # T_jk = Rq2_jk . W (symmetric: j <= k), Rq1_j . W: every sum from 0 W_0 over i in order, four
+    # T_jk = Rq2_jk . W (symmetric: j <= k), Rq1_j . W: every sum from 0 W_0 over i in order, eight
     # sums side by side in one pass over i (independent chains overlap)
-    T = np.full((nq, nq), zero)
-    g = np.full(nq, zero)
-    n_sums = nq * (nq + 1) // 2 + nq
-    rows = np.empty(n_sums, np.int64)  # sum s: Rq2 row (s < nq (nq + 1) / 2) or Rq1 row
-    s = 0
-    for j in range(nq):
-        for k in range(j, nq):
-            rows[s] = j * nq + k
-            s += 1
-    for j in range(nq):
-        rows[s] = j
-        s += 1
-    n2 = nq * (nq + 1) // 2
-    out = np.full(n_sums, zero)
-    for s0 in range(0, n_sums, 4):
-        a0 = a1 = a2 = a3 = 0.0 * W[0]
+    last = n_sums - 1
+    for s0 in range(0, n_sums, 8):
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0 * W[0]
         A0 = mt.Rq2 if s0 < n2 else mt.Rq1
         A1 = mt.Rq2 if s0 + 1 < n2 else mt.Rq1
         A2 = mt.Rq2 if s0 + 2 < n2 else mt.Rq1
         A3 = mt.Rq2 if s0 + 3 < n2 else mt.Rq1
-        r0 = rows[s0]
-        r1 = rows[min(s0 + 1, n_sums - 1)]
-        r2 = rows[min(s0 + 2, n_sums - 1)]
-        r3 = rows[min(s0 + 3, n_sums - 1)]
+        A4 = mt.Rq2 if s0 + 4 < n2 else mt.Rq1
+        A5 = mt.Rq2 if s0 + 5 < n2 else mt.Rq1
+        A6 = mt.Rq2 if s0 + 6 < n2 else mt.Rq1
+        A7 = mt.Rq2 if s0 + 7 < n2 else mt.Rq1
+        r0, r1, r2, r3 = rows[s0], rows[min(s0 + 1, last)], rows[min(s0 + 2, last)], rows[min(s0 + 3, last)]
+        r4, r5, r6, r7 = rows[min(s0 + 4, last)], rows[min(s0 + 5, last)], rows[min(s0 + 6, last)], rows[min(s0 + 7, last)]
         for i in range(m):
             wi = W[i]
             a0 += A0[r0, i] * wi
             a1 += A1[r1, i] * wi
             a2 += A2[r2, i] * wi
             a3 += A3[r3, i] * wi
-        out[s0] = a0
-        if s0 + 1 < n_sums:
-            out[s0 + 1] = a1
-        if s0 + 2 < n_sums:
-            out[s0 + 2] = a2
-        if s0 + 3 < n_sums:
-            out[s0 + 3] = a3
-    s = 0
-    for j in range(nq):
-        for k in range(j, nq):
-            T[j, k] = out[s]
-            T[k, j] = out[s]
-            s += 1
-    for j in range(nq):
-        acc = out[n2 + j]
+            a4 += A4[r4, i] * wi
+            a5 += A5[r5, i] * wi
+            a6 += A6[r6, i] * wi
+            a7 += A7[r7, i] * wi
+        acc = (a0, a1, a2, a3, a4, a5, a6, a7)
+        for t in range(8):
+            if s0 + t < n_sums:
+                out[s0 + t] = acc[t]
+    for j in range(nq):  # g_j = Rq1_j . W + q_k T_jk, k in order
+        acc_j = out[n2 + j]
         for k in range(nq):
-            acc += qb[k] * T[j, k]
-        g[j] = acc
+            a, b = (j, k) if j <= k else (k, j)
+            acc_j += qb[k] * out[a * nq - a * (a - 1) // 2 + (b - a)]
+        g[j] = acc_j
     return g
 
 

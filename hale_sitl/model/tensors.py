@@ -108,6 +108,8 @@ class ModelTensors(NamedTuple):
     M0w: np.ndarray  # (3 nV,) M0[omega, :] flattened: R(q) at q = 0
     # strip force axes: 0 "present" (the local inflow), 1 "paper" (rotated by alpha with the twist, Eq. 13)
     aero_paper: int
+    # the sums of dynamics.kinetic_gradient: Rq2 row j 2nb + k for every j <= k (in that order), then Rq1 row j
+    kg_rows: np.ndarray  # (2nb (2nb + 1) / 2 + 2nb,) int
 
 
 # ------------------------------------------------------------ quadrature
@@ -403,6 +405,7 @@ def build_tensors(ac: Aircraft, layout: StateLayout) -> ModelTensors:
         M_rigid=M0[:6, :6].copy(),
         **_kernel_offsets(layout), **_constant_block_factor(M0, layout),
         aero_paper=int(ac.aero_model == "paper"),
+        kg_rows=np.array([j * nq + k for j in range(nq) for k in range(j, nq)] + list(range(nq)), dtype=np.int64),
     )
 
 
