@@ -187,21 +187,31 @@ def mass_factor(qb, mt):
     R = _omega_rows_flat(qb, mt)
     buf = np.empty((nc + 7, 3), qb.dtype)  # rows: Y (nc), Ls (3, S first), ds (1), unused (3)
     Y, Ls, ds = buf[0:nc], buf[nc:nc + 3], buf[nc + 3]
-    for r in range(3):  # forward substitution Lc Y = B, B[i, r] = R[r, ic[i]]
-        for i in range(nc):
-            acc = R[r * nV + ic[i]]
-            for k in range(i):
-                acc -= Lc[i, k] * Y[k, r]
-            Y[i, r] = acc
-    for r in range(3):  # S, lower triangle, in the place of Ls
-        for c in range(3):
-            if c <= r:
-                acc = R[r * nV + w0 + c]
-                for i in range(nc):
-                    acc -= Y[i, r] * Y[i, c] * dci[i]
-                Ls[r, c] = acc
-            else:
-                Ls[r, c] = 0.0
+    # forward substitution Lc Y = B, B[i, r] = R[r, ic[i]]: the three columns side by side (each
+    # column's sums in the order of k)
+    for i in range(nc):
+        a0, a1, a2 = R[ic[i]], R[nV + ic[i]], R[2 * nV + ic[i]]
+        for k in range(i):
+            lik = Lc[i, k]
+            a0 -= lik * Y[k, 0]
+            a1 -= lik * Y[k, 1]
+            a2 -= lik * Y[k, 2]
+        Y[i, 0], Y[i, 1], Y[i, 2] = a0, a1, a2
+    # S = W - Y^T Dc^-1 Y, lower triangle, in the place of Ls: its six sums side by side (each in
+    # the order of i)
+    s00, s10, s11 = R[w0], R[nV + w0], R[nV + w0 + 1]
+    s20, s21, s22 = R[2 * nV + w0], R[2 * nV + w0 + 1], R[2 * nV + w0 + 2]
+    for i in range(nc):
+        y0, y1, y2, di = Y[i, 0], Y[i, 1], Y[i, 2], dci[i]
+        s00 -= y0 * y0 * di
+        s10 -= y1 * y0 * di
+        s11 -= y1 * y1 * di
+        s20 -= y2 * y0 * di
+        s21 -= y2 * y1 * di
+        s22 -= y2 * y2 * di
+    Ls[0, 0], Ls[0, 1], Ls[0, 2] = s00, 0.0, 0.0
+    Ls[1, 0], Ls[1, 1], Ls[1, 2] = s10, s11, 0.0
+    Ls[2, 0], Ls[2, 1], Ls[2, 2] = s20, s21, s22
     for j in range(3):  # LDL^T of S: each entry of S read before its place takes L's
         dj = Ls[j, j]
         for k in range(j):
@@ -229,13 +239,20 @@ def mass_solve(factor, b, mt):
         for k in range(i):
             acc -= Lc[i, k] * z[k]
         z[i] = acc
-    for r in range(3):  # Schur right-hand side b_w - Y^T Dc^-1 z, then Ls^-1
-        acc = b[w0 + r]
-        for i in range(nc):
-            acc -= Y[i, r] * z[i] * dci[i]
-        for k in range(r):
-            acc -= Ls[r, k] * vw[k]
-        vw[r] = acc
+    # Schur right-hand side b_w - Y^T Dc^-1 z (its three sums side by side, each in the order of
+    # i), then Ls^-1
+    a0, a1, a2 = b[w0], b[w0 + 1], b[w0 + 2]
+    for i in range(nc):
+        zi, di = z[i], dci[i]
+        a0 -= Y[i, 0] * zi * di
+        a1 -= Y[i, 1] * zi * di
+        a2 -= Y[i, 2] * zi * di
+    vw[0] = a0
+    a1 -= Ls[1, 0] * vw[0]
+    vw[1] = a1
+    a2 -= Ls[2, 0] * vw[0]
+    a2 -= Ls[2, 1] * vw[1]
+    vw[2] = a2
     for r in range(3):
         vw[r] = vw[r] / ds[r]
     for r in range(2, -1, -1):
