@@ -15,6 +15,9 @@ import time
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench import per_call_us, rhs_in_kernel_us  # noqa: E402  (tools/bench.py, the same measures)
+
 
 def _best_us(many, args, n):
     many(*args, 2)
@@ -41,18 +44,11 @@ def main() -> int:
     x, u, env = plant.x.copy(), plant.trim.u0.copy(), plant.env.copy()
     x = x + np.random.default_rng(1).normal(size=x.size) * 1e-3  # a generic state (no exact zeros)
     V = k.velocities(x, mt)
-    rhs, loads, factor, solve, kgrad, xdot_f, motion = (k.rhs, k._loads, k.mass_factor, k.mass_solve,
-                                                         k.kinetic_gradient, k._xdot, k.motion)
+    loads, factor, solve, kgrad, xdot_f, motion = (k._loads, k.mass_factor, k.mass_solve, k.kinetic_gradient,
+                                                    k._xdot, k.motion)
     dcm = k._dcm
     iq, ip, it = mt.i_q, mt.i_p, mt.i_theta
     nb2, nt2 = mt.nb2, mt.nt2
-
-    @numba.njit
-    def m_rhs(x, u, env, mt, n):
-        s = 0.0
-        for _ in range(n):
-            s += rhs(0.0, x, u, env, mt)[0]
-        return s
 
     @numba.njit
     def m_loads(x, V, u, env, mt, n):
@@ -105,7 +101,7 @@ def main() -> int:
     n = 20000
     res = {"tree": str(os.path.dirname(os.path.dirname(os.path.abspath(hale_sitl.__file__)))),
            "load": list(os.getloadavg()),
-           "rhs_us": _best_us(m_rhs, (x, u, env, mt), n),
+           "rhs_us": round(rhs_in_kernel_us(k, x, u, env, mt, n), 3),
            "xdot_us": _best_us(m_xdot, (x, V, u, env, mt), n),
            "loads_us": _best_us(m_loads, (x, V, u, env, mt), n),
            "factor_solve_us": _best_us(m_factor_solve, (x, mt), n),
@@ -121,13 +117,7 @@ def main() -> int:
 def period_us(plant, sim_s=4.0):
     """Thread CPU us per sensor period of ``Plant.run`` (sensors on, no truth log), best of 3."""
     plant.run(0.2)
-    periods = int(round(sim_s / plant.dt))
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.thread_time()
-        plant.run(sim_s)
-        best = min(best, (time.thread_time() - t0) / periods * 1e6)
-    return round(best, 2)
+    return round(per_call_us(plant.run, (sim_s,), n=1, repeats=3) / round(sim_s / plant.dt), 2)
 
 
 if __name__ == "__main__":
