@@ -187,21 +187,31 @@ def mass_factor(qb, mt):
     R = _omega_rows_flat(qb, mt)
     buf = np.empty((nc + 7, 3), qb.dtype)  # rows: Y (nc), Ls (3, S first), ds (1), unused (3)
     Y, Ls, ds = buf[0:nc], buf[nc:nc + 3], buf[nc + 3]
-    for r in range(3):  # forward substitution Lc Y = B, B[i, r] = R[r, ic[i]]
-        for i in range(nc):
-            acc = R[r * nV + ic[i]]
-            for k in range(i):
-                acc -= Lc[i, k] * Y[k, r]
-            Y[i, r] = acc
-    for r in range(3):  # S, lower triangle, in the place of Ls
-        for c in range(3):
-            if c <= r:
-                acc = R[r * nV + w0 + c]
-                for i in range(nc):
-                    acc -= Y[i, r] * Y[i, c] * dci[i]
-                Ls[r, c] = acc
-            else:
-                Ls[r, c] = 0.0
+    # forward substitution Lc Y = B, B[i, r] = R[r, ic[i]]: the three columns side by side (each
+    # column's sums in the order of k)
+    for i in range(nc):
+        a0, a1, a2 = R[ic[i]], R[nV + ic[i]], R[2 * nV + ic[i]]
+        for k in range(i):
+            lik = Lc[i, k]
+            a0 -= lik * Y[k, 0]
+            a1 -= lik * Y[k, 1]
+            a2 -= lik * Y[k, 2]
+        Y[i, 0], Y[i, 1], Y[i, 2] = a0, a1, a2
+    # S = W - Y^T Dc^-1 Y, lower triangle, in the place of Ls: its six sums side by side (each in
+    # the order of i)
+    s00, s10, s11 = R[w0], R[nV + w0], R[nV + w0 + 1]
+    s20, s21, s22 = R[2 * nV + w0], R[2 * nV + w0 + 1], R[2 * nV + w0 + 2]
+    for i in range(nc):
+        y0, y1, y2, di = Y[i, 0], Y[i, 1], Y[i, 2], dci[i]
+        s00 -= y0 * y0 * di
+        s10 -= y1 * y0 * di
+        s11 -= y1 * y1 * di
+        s20 -= y2 * y0 * di
+        s21 -= y2 * y1 * di
+        s22 -= y2 * y2 * di
+    Ls[0, 0], Ls[0, 1], Ls[0, 2] = s00, 0.0, 0.0
+    Ls[1, 0], Ls[1, 1], Ls[1, 2] = s10, s11, 0.0
+    Ls[2, 0], Ls[2, 1], Ls[2, 2] = s20, s21, s22
     for j in range(3):  # LDL^T of S: each entry of S read before its place takes L's
         dj = Ls[j, j]
         for k in range(j):
@@ -229,13 +239,20 @@ def mass_solve(factor, b, mt):
         for k in range(i):
             acc -= Lc[i, k] * z[k]
         z[i] = acc
-    for r in range(3):  # Schur right-hand side b_w - Y^T Dc^-1 z, then Ls^-1
-        acc = b[w0 + r]
-        for i in range(nc):
-            acc -= Y[i, r] * z[i] * dci[i]
-        for k in range(r):
-            acc -= Ls[r, k] * vw[k]
-        vw[r] = acc
+    # Schur right-hand side b_w - Y^T Dc^-1 z (its three sums side by side, each in the order of
+    # i), then Ls^-1
+    a0, a1, a2 = b[w0], b[w0 + 1], b[w0 + 2]
+    for i in range(nc):
+        zi, di = z[i], dci[i]
+        a0 -= Y[i, 0] * zi * di
+        a1 -= Y[i, 1] * zi * di
+        a2 -= Y[i, 2] * zi * di
+    vw[0] = a0
+    a1 -= Ls[1, 0] * vw[0]
+    vw[1] = a1
+    a2 -= Ls[2, 0] * vw[0]
+    a2 -= Ls[2, 1] * vw[1]
+    vw[2] = a2
     for r in range(3):
         vw[r] = vw[r] / ds[r]
     for r in range(2, -1, -1):
@@ -264,61 +281,50 @@ def kinetic_gradient(qb, V, mt):
     nq, nV, w0 = mt.nb2, mt.nV, mt.V_w
     m = 3 * nV
     zero = 0.0 * (np.sum(qb) + V[0])  # complex when q or V is
-    W = np.full(m, zero)
+    rows = mt.kg_rows  # sum s: Rq2 row j nq + k (j <= k) for s < n2, then Rq1 row j
+    n2 = nq * (nq + 1) // 2
+    n_sums = n2 + nq
+    buf = np.full(m + n_sums + nq, zero)  # W, the sums, g: one allocation
+    W, out, g = buf[0:m], buf[m:m + n_sums], buf[m + n_sums:]
     for r in range(3):
         wr = V[w0 + r]
         for c in range(nV):
             W[r * nV + c] = wr * V[c] * (0.5 if w0 <= c < w0 + 3 else 1.0)
-    # T_jk = Rq2_jk . W (symmetric: j <= k), Rq1_j . W: every sum from 0 W_0 over i in order, four
+    # T_jk = Rq2_jk . W (symmetric: j <= k), Rq1_j . W: every sum from 0 W_0 over i in order, eight
     # sums side by side in one pass over i (independent chains overlap)
-    T = np.full((nq, nq), zero)
-    g = np.full(nq, zero)
-    n_sums = nq * (nq + 1) // 2 + nq
-    rows = np.empty(n_sums, np.int64)  # sum s: Rq2 row (s < nq (nq + 1) / 2) or Rq1 row
-    s = 0
-    for j in range(nq):
-        for k in range(j, nq):
-            rows[s] = j * nq + k
-            s += 1
-    for j in range(nq):
-        rows[s] = j
-        s += 1
-    n2 = nq * (nq + 1) // 2
-    out = np.full(n_sums, zero)
-    for s0 in range(0, n_sums, 4):
-        a0 = a1 = a2 = a3 = 0.0 * W[0]
+    last = n_sums - 1
+    for s0 in range(0, n_sums, 8):
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0 * W[0]
         A0 = mt.Rq2 if s0 < n2 else mt.Rq1
         A1 = mt.Rq2 if s0 + 1 < n2 else mt.Rq1
         A2 = mt.Rq2 if s0 + 2 < n2 else mt.Rq1
         A3 = mt.Rq2 if s0 + 3 < n2 else mt.Rq1
-        r0 = rows[s0]
-        r1 = rows[min(s0 + 1, n_sums - 1)]
-        r2 = rows[min(s0 + 2, n_sums - 1)]
-        r3 = rows[min(s0 + 3, n_sums - 1)]
+        A4 = mt.Rq2 if s0 + 4 < n2 else mt.Rq1
+        A5 = mt.Rq2 if s0 + 5 < n2 else mt.Rq1
+        A6 = mt.Rq2 if s0 + 6 < n2 else mt.Rq1
+        A7 = mt.Rq2 if s0 + 7 < n2 else mt.Rq1
+        r0, r1, r2, r3 = rows[s0], rows[min(s0 + 1, last)], rows[min(s0 + 2, last)], rows[min(s0 + 3, last)]
+        r4, r5, r6, r7 = rows[min(s0 + 4, last)], rows[min(s0 + 5, last)], rows[min(s0 + 6, last)], rows[min(s0 + 7, last)]
         for i in range(m):
             wi = W[i]
             a0 += A0[r0, i] * wi
             a1 += A1[r1, i] * wi
             a2 += A2[r2, i] * wi
             a3 += A3[r3, i] * wi
-        out[s0] = a0
-        if s0 + 1 < n_sums:
-            out[s0 + 1] = a1
-        if s0 + 2 < n_sums:
-            out[s0 + 2] = a2
-        if s0 + 3 < n_sums:
-            out[s0 + 3] = a3
-    s = 0
-    for j in range(nq):
-        for k in range(j, nq):
-            T[j, k] = out[s]
-            T[k, j] = out[s]
-            s += 1
-    for j in range(nq):
-        acc = out[n2 + j]
+            a4 += A4[r4, i] * wi
+            a5 += A5[r5, i] * wi
+            a6 += A6[r6, i] * wi
+            a7 += A7[r7, i] * wi
+        acc = (a0, a1, a2, a3, a4, a5, a6, a7)
+        for t in range(8):
+            if s0 + t < n_sums:
+                out[s0 + t] = acc[t]
+    for j in range(nq):  # g_j = Rq1_j . W + q_k T_jk, k in order
+        acc_j = out[n2 + j]
         for k in range(nq):
-            acc += qb[k] * T[j, k]
-        g[j] = acc
+            a, b = (j, k) if j <= k else (k, j)
+            acc_j += qb[k] * out[a * nq - a * (a - 1) // 2 + (b - a)]
+        g[j] = acc_j
     return g
 
 
@@ -778,10 +784,11 @@ def compiled():
     return _COMPILED
 
 
-def njit_functions(names, ns: dict, module: str):
+def njit_functions(names, ns: dict, module: str, options: dict | None = None):
     """numba-compile the functions ``names`` of namespace ``ns`` (a copy of their module's
     globals, with any compiled callees put in by the caller) so that they call each other
-    compiled; the pure-Python originals stay as they are.  Returns them as attributes."""
+    compiled; the pure-Python originals stay as they are.  ``options``: extra ``numba.njit``
+    options by function name (e.g. ``inline="always"``).  Returns them as attributes."""
     import types
 
     import numba
@@ -792,6 +799,6 @@ def njit_functions(names, ns: dict, module: str):
         clone = types.FunctionType(f.__code__, ns, name, f.__defaults__, f.__closure__)
         clone.__module__ = module
         clone.__qualname__ = name
-        ns[name] = numba.njit(cache=True)(clone)
+        ns[name] = numba.njit(cache=True, **(options or {}).get(name, {}))(clone)
         setattr(out, name, ns[name])
     return out
