@@ -81,7 +81,7 @@ class HilClient:
         # the period's messages as light records (hale_sitl.mavlink.framing.FrameParser, light=True)
         self.transport = open_link(url, system_id=system_id, component_id=component_id, tlog=tlog,
                                    light_messages=True)
-        # HALE_SITL_SPIN_US=N (off by default): poll N us for the plant's period before blocking
+        # HALE_SITL_SPIN_US=N (default 1000, 0: off): poll N us for the plant's period before blocking
         # (the spin pauses itself when the plant is slower, e.g. in real time)
         self.spin = self.transport.lockstep_spin(True) if hasattr(self.transport, "lockstep_spin") else None
         self._heartbeat = StreamScheduler({M.MAVLINK_MSG_ID_HEARTBEAT: 1.0})

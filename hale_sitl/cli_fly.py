@@ -10,9 +10,9 @@ it goes); simulation time never depends on the wall clock.
 Without ``--gains`` a gain schedule over 40..60 m/s at the flight altitude
 is designed once and cached (``hale_sitl.analysis.schedule.cached_schedule``).
 
-Lockstep waits block on the socket; ``HALE_SITL_SPIN_US=N`` in the environment (both processes
-inherit it) makes them poll for up to N us first (docs/runtime.md: off by default, measure it on
-your machine).
+Lockstep waits poll the socket for up to 1000 us before they block (a wake-up costs more than
+the poll); ``HALE_SITL_SPIN_US=N`` in the environment (both processes inherit it) sets N us,
+``=0`` turns the spin off (docs/runtime.md has the measurements).
 
 At the end one JSON line on stdout: ``exit``, ``sim_time_s``,
 ``real_time_factor``, ``log_dir`` (and the autopilot's exit).  Exit status

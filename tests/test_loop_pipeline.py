@@ -265,7 +265,7 @@ def test_spin_budget_from_the_environment(monkeypatch):
             with pytest.raises(ValueError, match="HALE_SITL_SPIN_US"):
                 link.lockstep_spin(True)
         monkeypatch.delenv("HALE_SITL_SPIN_US")
-        assert tr.DEFAULT_SPIN_US == 0 and link.lockstep_spin(True) is None  # off unless asked for
+        assert link.lockstep_spin(True).budget_s == pytest.approx(1000e-6)  # on by default: 1000 us
     finally:
         link.close()
 

@@ -26,7 +26,7 @@ Usage: ``python tools/bench.py [--span 60] [--batch-s 20] [--lockstep-s 20] [--f
 [--modes full,rigid,estimated] [--json]``; ``--fly-only [--two-at-once]``: only the closed loops
 (two at the same time with ``--two-at-once``), each with its overlap (plant + autopilot CPU -
 wall per period: > 0 when the lockstep pipeline lets them compute at once) and the plant's waits
-caught by the spin / blocked (``HALE_SITL_SPIN_US=0``: the loop without the spin) (``--span 0 --lockstep-s 0 --fly-s 0``: skip those);
+caught by the spin / blocked (on by default; ``HALE_SITL_SPIN_US=0``: the loop without the spin) (``--span 0 --lockstep-s 0 --fly-s 0``: skip those);
 ``--batch-only``: the rhs and the batch plant alone, one JSON line, also of another tree
 (``PYTHONPATH=TREE python tools/bench.py --batch-only``: before / after in one session).
 """

@@ -169,7 +169,7 @@ class HilLink:
     def lockstep_spin(self, enabled: bool = True):
         """Lockstep waits for the autopilot's answer poll before they block
         (:class:`~hale_sitl.mavlink.transport.SpinWait`; the run loop asks for it in lockstep).
-        Returns the SpinWait, None when off (the default; ``HALE_SITL_SPIN_US=N`` asks for N us;
+        Returns the SpinWait, None when off (``HALE_SITL_SPIN_US=0``; default 1000 us, ``=N`` for N us;
         never on a TCP link)."""
         spin = getattr(self.transport, "lockstep_spin", None)
         return spin(enabled) if spin is not None else None

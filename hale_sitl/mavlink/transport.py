@@ -398,11 +398,13 @@ def _spin_budget_s() -> float:
     return value * 1e-6
 
 
-DEFAULT_SPIN_US = 0.0
+DEFAULT_SPIN_US = 1000.0
 """Lockstep receive: how long a wait for the peer polls the socket before it blocks [us]
-(:class:`SpinWait`); 0: no spin (the default: on the shared 2-core machine it did not pay in
-every condition measured, docs/runtime.md), ``HALE_SITL_SPIN_US=1000`` asks for it (both
-processes of ``hale-sitl fly`` inherit it)."""
+(:class:`SpinWait`). On by default: a blocking wake-up costs ~35-45 us a wait on this VM, and on
+a quiet 2-core machine the spin took ``fly --fast`` from ~4.5x to ~6x (full) and ~8x (estimated),
+with two flies at once no slower and the test suite 13 % faster (docs/runtime.md).
+``HALE_SITL_SPIN_US=0`` turns it off, ``=N`` sets N us (both processes of ``hale-sitl fly``
+inherit it)."""
 SPIN_MISS_LIMIT = 8
 """Consecutive waits outlasting the spin after which the spin pauses (the peer answers slower
 than the budget: real time, a paused or silent peer)."""
