@@ -447,6 +447,9 @@ class Plant:
             self._truth_pending = (j0, traj.copy(), None if V_rows is None else V_rows.copy(), u.copy(),
                                   np.array(command, dtype=float, copy=True))
             return
+        self._write_truth(j0, traj, V_rows, u, command)
+
+    def _write_truth(self, j0: int, traj: np.ndarray, V_rows, u: np.ndarray, command: np.ndarray) -> None:
         d, _V = self._derived(traj, V_rows)
         rec, h = self.recorder, self.h
         for i in range(traj.shape[0]):
@@ -458,13 +461,8 @@ class Plant:
         for row whether or when it is called; a lockstep loop calls it while the autopilot
         computes, after the period's sensor datagram has left."""
         pending, self._truth_pending = self._truth_pending, None
-        if pending is None or self.recorder is None:
-            return
-        j0, traj, V_rows, u, command = pending
-        d, _V = self._derived(traj, V_rows)
-        rec, h = self.recorder, self.h
-        for i in range(traj.shape[0]):
-            rec.append((j0 + i) * h, traj[i], u, command, d[i])
+        if pending is not None and self.recorder is not None:
+            self._write_truth(*pending)
 
     def _integrate(self, t: float, x: np.ndarray, u: np.ndarray, n: int, with_velocities: bool):
         """The period's ``n`` RK4 sub-steps: (trajectory (n, n_state), V of every row or None).  A
@@ -656,11 +654,15 @@ class Plant:
         q_dyn = 0.5 * air.density_kg_m3 * tas * tas
         bias, sigma = self._noise_bias, self._noise_sigma
 
-        def noisy(i, true):  # Noise.apply with the draw of rows[i]
+        def draw(i):  # the period's draw of noise source i, None when it is off
             z = noises[i]
-            if not z.enabled:
+            return z._block[rows[i]] if z.enabled else None
+
+        def noisy(i, true, d=None):  # Noise.apply with the draw d (default: the period's, rows[i])
+            d = draw(i) if d is None else d
+            if d is None:
                 return np.array(true, dtype=float, copy=True)
-            return np.asarray(true, float) + bias[i] + z._block[rows[i]] * sigma[i]
+            return np.asarray(true, float) + bias[i] + d * sigma[i]
 
         dz = noises[period.I_DIFF]
         diff = (q_dyn + dz._bias0 + dz._block_scalars[rows[period.I_DIFF]] * dz._sigma0 if dz.enabled
@@ -684,9 +686,8 @@ class Plant:
         # them), from copies of what they need, so a later step changes nothing of them
         aux_tips, g_n = self.aux.tips, self.g
         x_r, V_r, Vd_r, C_r, f_r = x.copy(), V.copy(), Vd.copy(), C.copy(), f_imu.copy()
-        wz = noises[period.I_WING]
-        wing_noise = ((bias[period.I_WING], wz._block[rows[period.I_WING]].copy(), sigma[period.I_WING])
-                      if wz.enabled else None)
+        wing_draw = draw(period.I_WING)
+        wing_draw = None if wing_draw is None else wing_draw.copy()  # the next period overwrites the block
         origin = self.origin
 
         def truth_record():
@@ -708,11 +709,7 @@ class Plant:
             true = np.array([s._tip_specific_force_z(None, "r", q_r, Vc[sl_s_r], Vd_r[sl_s_r], motion),
                              s._tip_specific_force_z(None, "l", q_l, Vc[sl_s_l], Vd_r[sl_s_l], motion),
                              s.EI_root * float(s.U2_root @ q_r), s.EI_root * float(s.U2_root @ q_l)])
-            if wing_noise is None:  # Noise.apply with the period's draw
-                meas = np.array(true, dtype=float, copy=True).tolist()
-            else:
-                b, draw, sg = wing_noise
-                meas = (np.asarray(true, float) + b + draw * sg).tolist()
+            meas = noisy(period.I_WING, true, wing_draw).tolist()
             return ElasticSample(time_s=t, q_r=q_r, q_l=q_l, xi_r=xc[sl_xi_r], xi_l=xc[sl_xi_l], s_r=Vc[sl_s_r],
                                  s_l=Vc[sl_s_l], eta_r=Vc[sl_eta_r], eta_l=Vc[sl_eta_l],
                                  tip_accel_z_r_m_s2=meas[0], tip_accel_z_l_m_s2=meas[1],
