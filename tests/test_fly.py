@@ -113,11 +113,11 @@ def test_paper_sideslip_full_feedback_recovers_and_replays_bit_for_bit(gains, tm
 
 def test_a_plant_that_sends_periods_again_does_not_change_the_flight(gains, tmp_path):
     """Lockstep determinism whatever the wall clock: a plant that re-sends every period the
-    autopilot has not answered within 0.1 ms (a loaded machine does it at the default 0.5 s) flies
+    autopilot has not answered within 10 µs (a loaded machine does it at the default 0.5 s) flies
     the same truth, bit for bit, as one that never does: the autopilot answers a repeated
     HIL_SENSOR again without stepping twice."""
     runs = []
-    for k, extra in enumerate(((), ("--lockstep-timeout", "0.0001"))):
+    for k, extra in enumerate(((), ("--lockstep-timeout", "0.00001"))):
         res, p = fly(gains, tmp_path / f"run{k}", "--duration", "4", "--perturb", "v=20", "--no-gcs", "--seed", "7",
                      "--feedback", "estimated", *extra)
         assert res["exit"] == 0, p.stderr[-3000:]
