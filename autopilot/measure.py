@@ -21,7 +21,8 @@ _ELASTIC = re.compile(r"^(q_r|q_l|xi_r|xi_l|s_r|s_l|eta_r|eta_l)(\d+)$")
 
 def dcm_body_to_ned(quat_wxyz) -> np.ndarray:
     """Rotation matrix body -> NED of a unit quaternion (scalar first)."""
-    w, x, y, z = (float(v) for v in quat_wxyz)
+    w, x, y, z = quat_wxyz.tolist() if type(quat_wxyz) is np.ndarray and quat_wxyz.dtype == np.float64 \
+        else (float(v) for v in quat_wxyz)  # (the same floats)
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
@@ -65,22 +66,32 @@ class MeasurementBuilder:
             groups[attr][0].append(i)
             groups[attr][1].append(k)
         self._elastic_groups = [(attr, _as_slice(at), _as_slice(ks), len(ks)) for attr, (at, ks) in groups.items()]
+        # build() lists z's values in source order (NED, Euler, uvw, pqr, then each elastic group);
+        # _take[i] is the source slot of z[i]: z is one array built and one take, not a dozen writes
+        dest = [ri[k] for k in self.RIGID]
+        for _attr, (at, _ks) in groups.items():
+            dest += at
+        if sorted(dest) != list(range(self.n)):
+            raise ValueError(f"gain schedule variables {self.names} do not name each measured value once")
+        self._take = np.argsort(np.array(dest))
+        self._n_elastic = self.n - 12
         self.n_bending = sum(1 for _, a, _ in self.elastic_index if a == "q_r")
         self.n_torsion = sum(1 for _, a, _ in self.elastic_index if a == "xi_r")
 
     def build(self, time_s: float, state, elastic_sample, frame: LocalFrame) -> Measurement:
         """Measurement from a ground-truth record and an elastic sample (None: zeros)."""
-        z = np.zeros(self.n)
         n, e, d = frame.to_ned(state.lat_deg, state.lon_deg, state.alt_m)
-        z[self._i_ned] = (n, e, d)
-        z[self._i_euler] = state.euler_rad[:3]
-        z[self._i_uvw] = dcm_body_to_ned(state.quat_wxyz).T @ np.asarray(state.vel_ned_m_s, float)
-        z[self._i_pqr] = state.omega_b_rad_s[:3]
+        uvw = dcm_body_to_ned(state.quat_wxyz).T @ np.asarray(state.vel_ned_m_s, float)
+        src = [n, e, d, *np.asarray(state.euler_rad, float)[:3].tolist(), *uvw.tolist(),
+               *np.asarray(state.omega_b_rad_s, float)[:3].tolist()]
         if elastic_sample is not None:
-            for attr, at, ks, n_need in self._elastic_groups:
+            for attr, _at, ks, n_need in self._elastic_groups:
                 v = np.asarray(getattr(elastic_sample, attr))[ks]
                 if len(v) != n_need:  # a slice would not raise, nor must a short sample broadcast
                     raise IndexError(f"elastic sample {attr} has {len(v)} of the {n_need} modes the gains need")
-                z[at] = v
+                src += v.tolist()
+        else:
+            src += [0.0] * self._n_elastic
+        z = np.array(src, dtype=float)[self._take]
         return Measurement(time_s=time_s, z=z, airspeed_m_s=float(state.airspeed_true_m_s),
                            alt_m=float(state.alt_m), north_m=n, east_m=e)

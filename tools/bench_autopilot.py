@@ -32,6 +32,7 @@ import cProfile
 import json
 import os
 import pstats
+import resource
 import subprocess
 import sys
 import tempfile
@@ -118,16 +119,20 @@ def live(args) -> dict:
                 time.sleep(0.05)
             port = json.loads(ready.read_text())["hil"].rsplit(":", 1)[1]
             argv = ["--hil", f"udpout:127.0.0.1:{port}", "--gains", str(gains), "--feedback", args.feedback,
-                    "--mode", "CRUISE", "--log-dir", str(log_dir), "--airspeed", "50.0", "--no-gcs",
-                    "--duration", repr(args.duration)]
+                    "--mode", "CRUISE", "--log-dir", str(log_dir), "--airspeed", "50.0",
+                    "--duration", repr(args.duration)] + (["--gcs", args.gcs] if args.gcs else ["--no-gcs"])
             a = apm.build_parser().parse_args(argv)
             ap = apm.Autopilot(a, apm.GainSchedule.load(gains), log_dir)
             marks = []  # (steps, cpu, wall) at each step
             step = ap.step
 
+            usage = {}  # steps -> resource usage (user/system CPU, context switches) at the warm-up's end and later
+
             def timed_step(fr):
                 step(fr)
                 marks.append((time.process_time(), time.perf_counter()))
+                if len(marks) == warm + 1 or len(marks) % 250 == 0:
+                    usage[len(marks)] = resource.getrusage(resource.RUSAGE_SELF)
 
             ap.step = timed_step
             prof = cProfile.Profile(time.process_time) if args.profile else None  # CPU, not the waits
@@ -168,6 +173,13 @@ def live(args) -> dict:
         out["autopilot_cpu_us_per_period"] = round((c1 - c0) / n * 1e6, 1)
         out["wall_us_per_period"] = round((w1 - w0) / n * 1e6, 1)
         out["steady_real_time_factor"] = round(n / 250.0 / (w1 - w0), 2)
+        k0, k1 = warm + 1, max(usage)
+        if k1 > k0:  # user / system CPU and context switches per period (the kernel's share of the receive)
+            u0, u1, m = usage[k0], usage[k1], k1 - k0
+            out["rusage_per_period"] = {"user_us": round((u1.ru_utime - u0.ru_utime) / m * 1e6, 1),
+                                        "system_us": round((u1.ru_stime - u0.ru_stime) / m * 1e6, 1),
+                                        "voluntary_switches": round((u1.ru_nvcsw - u0.ru_nvcsw) / m, 2),
+                                        "involuntary_switches": round((u1.ru_nivcsw - u0.ru_nivcsw) / m, 2)}
         if split is not None:
             out["split_cpu_us_per_period (un-profiled)"] = split.per_period(n)
         if prof is not None:
@@ -395,6 +407,8 @@ def main(argv=None) -> int:
     lv.add_argument("--perturb", default=None)
     lv.add_argument("--gains", default=None)
     lv.add_argument("--log-dir", default=None, help="keep the logs here (default: a temporary folder)")
+    lv.add_argument("--gcs", default=None, metavar="URL",
+                    help="the autopilot's GCS link (as fly's default udpout:127.0.0.1:14550; default: none)")
     lv.add_argument("--profile", action="store_true", help="cProfile the steady part, breakdown per component")
     lv.add_argument("--split", action="store_true",
                     help="un-profiled CPU per period of the socket reads, the rest of the receive, the answer "

@@ -21,6 +21,7 @@ from hale_sitl import STANDARD_GRAVITY
 from hale_sitl.sensors.samples import GpsSample, ImuSample, StateTruth
 
 from . import channels
+from .records import record_maker
 
 G0_M_S2 = STANDARD_GRAVITY
 """Standard gravity: 1 mG = G0 / 1000 [m/s^2]."""
@@ -99,6 +100,11 @@ def euler_from_quat(quat_wxyz) -> np.ndarray:
     """Quaternion (body relative to NED, scalar first) -> roll, pitch, yaw
     (3-2-1) [rad]."""
     w, x, y, z = (float(v) for v in quat_wxyz)
+    return _euler(w, x, y, z)
+
+
+def _euler(w: float, x: float, y: float, z: float) -> np.ndarray:
+    """:func:`euler_from_quat` of the quaternion's components as floats."""
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
@@ -143,16 +149,15 @@ def encode_hil_sensor(imu: ImuSample, fields_updated: int = HIL_SENSOR_ALL, sens
 
 def decode_hil_sensor(msg) -> ImuSample:
     """``HIL_SENSOR`` -> ImuSample (SI; all fields, fresh or not)."""
-    return ImuSample(
-        time_s=msg.time_usec * 1e-6,
-        accel_b_m_s2=np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float),
-        gyro_b_rad_s=np.array([msg.xgyro, msg.ygyro, msg.zgyro], dtype=float),
-        mag_b_gauss=np.array([msg.xmag, msg.ymag, msg.zmag], dtype=float),
-        abs_pressure_pa=msg.abs_pressure * PA_PER_HPA,
-        diff_pressure_pa=msg.diff_pressure * PA_PER_HPA,
-        pressure_alt_m=msg.pressure_alt,
-        temperature_c=msg.temperature,
-    )
+    return _IMU(msg.time_usec * 1e-6,
+                np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float),
+                np.array([msg.xgyro, msg.ygyro, msg.zgyro], dtype=float),
+                np.array([msg.xmag, msg.ymag, msg.zmag], dtype=float),
+                msg.abs_pressure * PA_PER_HPA, msg.diff_pressure * PA_PER_HPA, msg.pressure_alt, msg.temperature)
+
+
+# the received records of every sensor period, without the frozen dataclasses' __init__ (the same fields)
+_IMU, _GPS, _TRUTH = record_maker(ImuSample), record_maker(GpsSample), record_maker(StateTruth)
 
 
 def encode_hil_gps(gps: GpsSample, sensor_id: int = 0):
@@ -182,17 +187,10 @@ def encode_hil_gps(gps: GpsSample, sensor_id: int = 0):
 
 def decode_hil_gps(msg) -> GpsSample:
     """``HIL_GPS`` -> GpsSample (SI)."""
-    return GpsSample(
-        time_s=msg.time_usec * 1e-6,
-        lat_deg=msg.lat * 1e-7,
-        lon_deg=msg.lon * 1e-7,
-        alt_m=msg.alt * 1e-3,
-        vel_ned_m_s=np.array([msg.vn, msg.ve, msg.vd], dtype=float) * 1e-2,
-        eph_m=msg.eph * 1e-2,
-        epv_m=msg.epv * 1e-2,
-        fix_type=msg.fix_type,
-        satellites=msg.satellites_visible,
-    )
+    # float(int) * 1e-2 per component: numpy's float64 array of the ints times 1e-2, the same numbers
+    return _GPS(msg.time_usec * 1e-6, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
+                np.array([float(msg.vn) * 1e-2, float(msg.ve) * 1e-2, float(msg.vd) * 1e-2]),
+                msg.eph * 1e-2, msg.epv * 1e-2, msg.fix_type, msg.satellites_visible)
 
 
 def encode_hil_state_quaternion(truth: StateTruth):
@@ -222,20 +220,16 @@ def encode_hil_state_quaternion(truth: StateTruth):
 def decode_hil_state_quaternion(msg) -> StateTruth:
     """``HIL_STATE_QUATERNION`` -> StateTruth (SI; Euler angles from the
     quaternion)."""
-    q = np.array(msg.attitude_quaternion, dtype=float)
-    return StateTruth(
-        time_s=msg.time_usec * 1e-6,
-        lat_deg=msg.lat * 1e-7,
-        lon_deg=msg.lon * 1e-7,
-        alt_m=msg.alt * 1e-3,
-        vel_ned_m_s=np.array([msg.vx, msg.vy, msg.vz], dtype=float) * 1e-2,
-        quat_wxyz=q,
-        omega_b_rad_s=np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float),
-        accel_b_m_s2=np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float) * G0_M_S2 * 1e-3,
-        airspeed_true_m_s=msg.true_airspeed * 1e-2,
-        airspeed_indicated_m_s=msg.ind_airspeed * 1e-2,
-        euler_rad=euler_from_quat(q),
-    )
+    qw, qx, qy, qz = (float(v) for v in msg.attitude_quaternion)
+    g = G0_M_S2
+    # each component as numpy's float64 arithmetic on the arrays gave it (float(int) * 1e-2;
+    # (float(int) * G0) * 1e-3): the same numbers, without the arrays' per-call overhead
+    return _TRUTH(msg.time_usec * 1e-6, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
+                  np.array([float(msg.vx) * 1e-2, float(msg.vy) * 1e-2, float(msg.vz) * 1e-2]),
+                  np.array([qw, qx, qy, qz]),
+                  np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float),
+                  np.array([float(msg.xacc) * g * 1e-3, float(msg.yacc) * g * 1e-3, float(msg.zacc) * g * 1e-3]),
+                  msg.true_airspeed * 1e-2, msg.ind_airspeed * 1e-2, _euler(qw, qx, qy, qz))
 
 
 # ------------------------------------------------------------- GCS streams

@@ -14,6 +14,7 @@ unused trailing floats are 0.  Values are float32 on the wire.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -22,6 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from hale_sitl.sensors.samples import ElasticSample
 
 from .codec import time_usec
+from .records import record_maker
 
 ELASTIC_NAME = "ELASTIC"
 FLOATS_PER_MESSAGE = 58
@@ -98,13 +100,20 @@ def unpack_elastic(values, time_s: float) -> ElasticSample:
     need = len(ELASTIC_HEADER) + 4 * (counts["n_bending"] + counts["n_torsion"])
     if min(counts.values()) < 0 or values.size < need:
         raise ValueError(f"elastic vector has {values.size} floats, layout needs {need}")
-    fields = {n: float(values[i]) for i, n in enumerate(ELASTIC_HEADER[2:], start=2)}
     at = len(ELASTIC_HEADER)
-    for name, count in ELASTIC_ARRAYS:
+    arrays = []
+    for _name, count in ELASTIC_ARRAYS:
         n = counts[count]
-        fields[name] = values[at : at + n].copy()
+        arrays.append(values[at : at + n].copy())
         at += n
-    return ElasticSample(time_s=time_s, **fields)
+    # ElasticSample's fields: time, the arrays in ELASTIC_ARRAYS' order, then the header's floats
+    return _SAMPLE(time_s, *arrays, *values[2:len(ELASTIC_HEADER)].tolist())
+
+
+_SAMPLE = record_maker(ElasticSample)
+if tuple(f.name for f in dataclasses.fields(ElasticSample)) != \
+        ("time_s", *(name for name, _ in ELASTIC_ARRAYS), *ELASTIC_HEADER[2:]):
+    raise ImportError("ElasticSample's fields are not in the order unpack_elastic builds them")
 
 
 def encode_elastic(sample: ElasticSample) -> list:

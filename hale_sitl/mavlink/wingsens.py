@@ -17,6 +17,8 @@ Float layout (documented in docs/mavlink.md)::
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -65,11 +67,11 @@ def decode_wingsens(msg) -> tuple[float, int, np.ndarray]:
         A channel count out of range or non-finite header.
     """
     d = msg.data
-    n, lay = d[0], d[1]
-    if not (np.isfinite(n) and 0 <= n <= MAX_CHANNELS and float(n).is_integer()):
-        raise ValueError(f"WINGSENS channel count {n!r} out of range 0..{MAX_CHANNELS}")
+    n, lay = float(d[0]), float(d[1])  # (floats: a decoded message's; math.isfinite is numpy's isfinite of them)
+    if not (math.isfinite(n) and 0 <= n <= MAX_CHANNELS and n.is_integer()):
+        raise ValueError(f"WINGSENS channel count {d[0]!r} out of range 0..{MAX_CHANNELS}")
     n = int(n)
-    return msg.time_usec * 1e-6, int(lay) if np.isfinite(lay) else -1, np.array(d[2:2 + n], dtype=float)
+    return msg.time_usec * 1e-6, int(lay) if math.isfinite(lay) else -1, np.array(d[2:2 + n], dtype=float)
 
 
 __all__ = ["MAX_CHANNELS", "WINGSENS_ARRAY_ID", "WINGSENS_NAME", "decode_wingsens", "encode_wingsens",
