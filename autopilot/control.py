@@ -53,9 +53,8 @@ THRUST = slice(0, 4)
 AILERON, ELEVATOR, RUDDER = 4, 5, 6
 
 
-def _clamp(args) -> float:
+def _clamp(x, lo, hi) -> float:
     """float(numpy.clip(x, lo, hi)) of scalars, without numpy's per-call overhead (a dozen per step)."""
-    x, lo, hi = args
     x = float(x)
     return lo if x < lo else hi if x > hi else x
 
@@ -195,20 +194,20 @@ class Controller:
         V = max(m.airspeed_m_s, 1.0)
         # airspeed reference: limited acceleration toward the target
         dv = t.airspeed_m_s - r.V
-        r.V_dot = _clamp((dv / max(dt, 1e-9), -L.accel_max_m_s2, L.accel_max_m_s2)) if dt > 0 else 0.0
+        r.V_dot = _clamp(dv / max(dt, 1e-9), -L.accel_max_m_s2, L.accel_max_m_s2) if dt > 0 else 0.0
         r.V += r.V_dot * dt
         # heading: bank reference toward what the desired heading asks, then psi_ref turns
         lateral = t.lateral
         if lateral.heading_rad is None:
             r.psi = psi_meas
-            phi_target = _clamp((t.roll_stick, -1.0, 1.0)) * L.bank_max_rad
+            phi_target = _clamp(t.roll_stick, -1.0, 1.0) * L.bank_max_rad
         else:
             err = wrap_pi(lateral.heading_rad - r.psi)
             rate = lateral.turn_rate_ff_rad_s + L.heading_gain_per_s * err
             phi_target = math.atan(V * rate / G0_M_S2)
-        phi_target = _clamp((phi_target, -L.bank_max_rad, L.bank_max_rad))
+        phi_target = _clamp(phi_target, -L.bank_max_rad, L.bank_max_rad)
         step = L.roll_rate_max_rad_s * dt
-        r.phi += _clamp((phi_target - r.phi, -step, step))
+        r.phi += _clamp(phi_target - r.phi, -step, step)
         psi_dot = G0_M_S2 * math.tan(r.phi) / V
         if lateral.heading_rad is not None:
             r.psi = wrap_pi(r.psi + psi_dot * dt)
@@ -221,10 +220,10 @@ class Controller:
         if t.altitude_m is None:
             r.h, r.h_dot = m.alt_m, 0.0
         else:
-            want = _clamp((L.altitude_gain_per_s * (t.altitude_m - r.h), -L.sink_rate_max_m_s,
-                                 L.climb_rate_max_m_s))
+            want = _clamp(L.altitude_gain_per_s * (t.altitude_m - r.h), -L.sink_rate_max_m_s,
+                                 L.climb_rate_max_m_s)
             a = L.vertical_accel_max_m_s2 * dt
-            r.h_dot += _clamp((want - r.h_dot, -a, a))
+            r.h_dot += _clamp(want - r.h_dot, -a, a)
             r.h += r.h_dot * dt
             if abs(r.h - m.alt_m) > 5.0 * L.z_error_max_m:  # re-anchor after a large upset
                 r.h = m.alt_m + math.copysign(5.0 * L.z_error_max_m, r.h - m.alt_m)
@@ -250,10 +249,10 @@ class Controller:
         e = z - op.z0
         theta0 = float(op.z0[self.i_theta])
         if targets.altitude_m is None:
-            pitch_offset = _clamp((targets.pitch_stick, -1, 1)) * L.pitch_offset_max_rad
+            pitch_offset = _clamp(targets.pitch_stick, -1, 1) * L.pitch_offset_max_rad
         else:
             pitch_offset = gamma + r.int_h
-        pitch_offset = _clamp((pitch_offset, -L.pitch_offset_max_rad, L.pitch_offset_max_rad))
+        pitch_offset = _clamp(pitch_offset, -L.pitch_offset_max_rad, L.pitch_offset_max_rad)
         theta_ref = theta0 + pitch_offset
         z0_ref = op_ref.z0
         sth, cth = math.sin(theta_meas), math.cos(theta_meas)
@@ -261,12 +260,12 @@ class Controller:
         # the errors the LQR sees in place of z - z0 (one write into e, in the order of _override)
         e[self._override] = (
             0.0, 0.0,  # X, Y: guidance's
-            _clamp((r.h - m.alt_m, -L.z_error_max_m, L.z_error_max_m)),  # Z is down
+            _clamp(r.h - m.alt_m, -L.z_error_max_m, L.z_error_max_m),  # Z is down
             phi_meas - r.phi,
             theta_meas - theta_ref,
-            _clamp((wrap_pi(psi_meas - r.psi), -L.psi_error_max_rad, L.psi_error_max_rad)),
+            _clamp(wrap_pi(psi_meas - r.psi), -L.psi_error_max_rad, L.psi_error_max_rad),
             # body velocities of the commanded steady flight (trim at V_ref)
-            _clamp((zl[self.i_u] - float(z0_ref[self.i_u]), -L.u_error_max_m_s, L.u_error_max_m_s)),
+            _clamp(zl[self.i_u] - float(z0_ref[self.i_u]), -L.u_error_max_m_s, L.u_error_max_m_s),
             zl[self.i_w] - float(z0_ref[self.i_w]),
             zl[self.i_p] + psi_dot * sth,
             zl[self.i_q] - psi_dot * sph * cth,
@@ -280,11 +279,11 @@ class Controller:
             u[THRUST] = 0.0
         c = (u / self.scale).tolist()
         lower, upper = self._lower, self._upper
-        sat_hi = [ci >= hi for ci, hi in zip(c, upper)]
-        sat_lo = [ci <= lo for ci, lo in zip(c, lower)]
-        # numpy's clip, element by element: max(x, lo) = x if x > lo or x is NaN, then min(., hi) likewise
-        clipped = []
+        sat_hi, sat_lo, clipped = [], [], []
         for ci, lo, hi in zip(c, lower, upper):
+            sat_hi.append(ci >= hi)
+            sat_lo.append(ci <= lo)
+            # numpy's clip, element by element: max(x, lo) = x if x > lo or x is NaN, then min(., hi) likewise
             ci = ci if (ci > lo or ci != ci) else lo
             clipped.append(ci if (ci < hi or ci != ci) else hi)
         controls = np.array(clipped)
@@ -294,8 +293,8 @@ class Controller:
             ev = r.V - sigma
             thrust_sat = any(sat_hi[THRUST]) if ev > 0 else any(sat_lo[THRUST])
             if armed and not thrust_sat:
-                r.int_V = _clamp((r.int_V + L.speed_integral_gain * ev * dt,
-                                        -L.speed_integral_max_n, L.speed_integral_max_n))
+                r.int_V = _clamp(r.int_V + L.speed_integral_gain * ev * dt,
+                                        -L.speed_integral_max_n, L.speed_integral_max_n)
             if targets.altitude_m is not None:
                 eh = r.h - m.alt_m
                 # a pitch-up request (e_theta < 0) moves the elevator by -G[e, theta] e_theta,
@@ -303,8 +302,8 @@ class Controller:
                 pitch_up_sign = math.copysign(1.0, float(op.G[ELEVATOR, self.i_theta]))
                 elev_sat = (sat_hi[ELEVATOR] and pitch_up_sign * eh > 0) or (sat_lo[ELEVATOR] and pitch_up_sign * eh < 0)
                 if not elev_sat:
-                    r.int_h = _clamp((r.int_h + L.altitude_integral_gain * eh * dt,
-                                            -L.altitude_integral_max_rad, L.altitude_integral_max_rad))
+                    r.int_h = _clamp(r.int_h + L.altitude_integral_gain * eh * dt,
+                                            -L.altitude_integral_max_rad, L.altitude_integral_max_rad)
         out = ControlOutput(controls=controls, inputs=u, saturated=np.array([h or lo for h, lo in zip(sat_hi, sat_lo)]), nav_roll_rad=r.phi,
                             nav_pitch_rad=theta_ref, nav_heading_rad=r.psi, altitude_ref_m=r.h,
                             airspeed_ref_m_s=r.V, scheduled_speed_m_s=op.speed_m_s)

@@ -239,8 +239,10 @@ class Transport:
                 self.tlog.write(self.time_s, packet)
 
     def _emit(self, packet: bytes, peer) -> None:
-        self._record(packet)
+        # the datagram first, then the count and the tlog record (the same record: the tlog's
+        # write is off the path to the peer, which is waiting for it in lockstep)
         self._out(bytes(packet), peer)
+        self._record(packet)
 
     def write(self, packet: bytes) -> None:
         """Send one packed frame to every peer as it is (pymavlink file API)."""
