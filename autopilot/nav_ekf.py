@@ -93,11 +93,12 @@ class NavNoise:
 def dcm_from_quat(q) -> np.ndarray:
     """C_nb of a unit quaternion (w, x, y, z): v_ned = C_nb v_b."""
     w, x, y, z = q
+    # one flat list reshaped (cheaper than numpy reading nested lists; the same nine numbers)
     return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    ]).reshape(3, 3)
 
 
 def quat_from_euler(phi: float, theta: float, psi: float) -> tuple:
@@ -113,9 +114,8 @@ def quat_from_euler(phi: float, theta: float, psi: float) -> tuple:
 
 def euler_from_dcm(C) -> np.ndarray:
     """(phi, theta, psi) [rad], 3-2-1, of C_nb."""
-    return np.array([math.atan2(C[2, 1], C[2, 2]),
-                     -math.asin(max(-1.0, min(1.0, C[2, 0]))),
-                     math.atan2(C[1, 0], C[0, 0])])
+    (c00, _c01, _c02), (c10, _c11, _c12), (c20, c21, c22) = C.tolist() if type(C) is np.ndarray else C  # floats
+    return np.array([math.atan2(c21, c22), -math.asin(max(-1.0, min(1.0, c20))), math.atan2(c10, c00)])
 
 
 def _quat_mul(a, b) -> tuple:
@@ -250,13 +250,17 @@ class NavEKF:
         C = dcm_from_quat(self._q)
         self._C = C
         f_ned = 0.5 * ((C_prev + C) @ np.asarray(accel_b_m_s2, dtype=float))
-        v_prev = self._v
-        self._v = v_prev + (f_ned + G_NED) * dt
-        self._p = self._p + (0.5 * dt) * (v_prev + self._v)
+        fn, fe, fd = f_ned.tolist()
+        # v <- v + (f + g) dt, p <- p + dt/2 (v_prev + v), component by component: numpy's
+        # element-wise arithmetic of these arrays, the same operations on the same floats
+        (vn, ve, vd), (pn, pe, pd), g = self._v.tolist(), self._p.tolist(), G_M_S2
+        vn1, ve1, vd1 = vn + (fn + 0.0) * dt, ve + (fe + 0.0) * dt, vd + (fd + g) * dt
+        h = 0.5 * dt
+        self._v = np.array([vn1, ve1, vd1])
+        self._p = np.array([pn + h * (vn + vn1), pe + h * (ve + ve1), pd + h * (vd + vd1)])
 
         F = self._F                      # identity outside the blocks set here
         F[ATT, BG] = C * -dt
-        fn, fe, fd = f_ned.tolist()
         # -[f x] dt, then dp/dv = dt (one write: the entries of _F_AT)
         F[_F_AT] = (fd * dt, -fe * dt, -fd * dt, fn * dt, fe * dt, -fn * dt, dt, dt, dt)
         P = F @ self.P @ F.T
@@ -309,7 +313,7 @@ class NavEKF:
             S = float(h @ Ph) + R
             hdx = float(h @ dx)
         dx += Ph * ((y - hdx) / S)
-        P -= np.outer(Ph, Ph / S)
+        P -= Ph[:, None] * (Ph / S)  # numpy's outer(Ph, Ph / S), without its wrapper
         # rounding must not leave a negative variance (EKF2 clamps the same way)
         if P.diagonal().min() < 1e-15:
             d = self._diag
