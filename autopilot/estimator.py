@@ -177,8 +177,8 @@ class Estimator:
         self._n += 1
         # the aircraft filter
         y = self.y
-        euler = nav.euler_rad  # once: the same read-out fills y and z
-        y[:8] = (euler[0], euler[1], *nav.omega_b_rad_s.tolist(), *imu.accel_b_m_s2)
+        euler = nav.euler_rad.tolist()  # once: the same read-out fills y and z (as floats)
+        y[:8] = (euler[0], euler[1], *nav.omega_b_rad_s.tolist(), *np.asarray(imu.accel_b_m_s2, float).tolist())
         y[8] = tas
         if wing is not None and len(wing) == self.n_wing:
             y[N_RIGID_MEAS:] = wing
@@ -194,10 +194,13 @@ class Estimator:
         C, v_ned, _ = nav.shared_kinematics()  # read only here (nav.C_nb, vel_ned_m_s are copies)
         if self.gps_ok:
             a = min(1.0, self.schedule.estimator.dt_s / WIND_TAU_S) if self._n > 1 else 1.0
-            self.wind_ned_m_s += a * ((v_ned - C @ v_air_b) - self.wind_ned_m_s)
+            # wind += a ((v_ned - C v_air) - wind), component by component (numpy's element-wise
+            # operations on the same floats), in place
+            w, cv = self.wind_ned_m_s, (C @ v_air_b).tolist()
+            w[:] = [wi + a * ((vi - ci) - wi) for wi, vi, ci in zip(w.tolist(), v_ned.tolist(), cv)]
         else:  # dead reckoning: air velocity + the wind held
             nav.fuse_air_velocity(C @ v_air_b + self.wind_ned_m_s)
-            euler = nav.euler_rad  # the fusion moved the attitude
+            euler = nav.euler_rad.tolist()  # the fusion moved the attitude
         pos = nav.shared_kinematics()[2].tolist()  # after the fusion
         z[self._i_pos_att] = (*pos, *euler)
         self.z = z

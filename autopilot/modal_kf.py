@@ -44,6 +44,9 @@ SETTLE_S = 10.0
 """No consistency checks for this long after the first sample: navigation is still aligning."""
 SPEED_QUANTUM_M_S = 0.25
 """Matrices are re-interpolated when the airspeed moves this much."""
+RECENT_MATRICES = 8
+"""Interpolated matrices kept for this many (speed quantum, channel mask) keys: the same arrays
+when the airspeed comes back to a quantum (the interpolation is deterministic)."""
 
 
 def filter_riccati(A: np.ndarray, C: np.ndarray, Q: np.ndarray, R: np.ndarray, *, tol: float = 1e-12,
@@ -95,6 +98,7 @@ class ModalFilter:
         self.events = events or (lambda text, critical=False: None)
         self._gains: dict[bytes, list] = {}  # mask -> [(K, S diagonal) per design]
         self._key = None
+        self._recent: dict = {}  # (speed quantum, mask) -> (point, K, S) of the last few keys
         self._point = None
         self._K = None
         self._S = None
@@ -131,6 +135,10 @@ class ModalFilter:
         key = (v, self.mask.tobytes())
         if key != self._key:
             self._key = key
+            hit = self._recent.get(key)
+            if hit is not None:  # a noisy airspeed goes back and forth between neighbouring quanta
+                self._point, self._K, self._S = hit
+                return self._point
             self._point = self.s.at(v)
             g = self._gains_for(self.mask)
             sp = self.s._speeds
@@ -146,6 +154,9 @@ class ModalFilter:
             else:
                 self._K = (1 - w) * g[k][0] + w * g[k + 1][0]
                 self._S = (1 - w) * g[k][1] + w * g[k + 1][1]
+            if len(self._recent) >= RECENT_MATRICES:
+                self._recent.clear()
+            self._recent[key] = (self._point, self._K, self._S)
         return self._point
 
     # ------------------------------------------------------------------
@@ -156,25 +167,25 @@ class ModalFilter:
         e_prior = fp.A_d @ self.e + fp.B_d @ u1
         r = (y - fp.y0) - fp.C @ e_prior - fp.D @ u1
         finite = np.isfinite(r)
-        r0 = np.where(finite, r, 0.0)  # the innovation, 0 where a reading is missing
-        self.e = e_prior + self._K @ (r0 if self._all_used(finite) else np.where(self.mask & finite, r, 0.0))
+        all_finite = bool(finite.all())
+        r0 = r if all_finite else np.where(finite, r, 0.0)  # the innovation, 0 where a reading is missing
+        # every channel in use and finite (the common case: r used as it is); mask and failed
+        # change together, in _check only
+        used = all_finite and not self.failed
+        self.e = e_prior + self._K @ (r0 if used else np.where(self.mask & finite, r, 0.0))
         self.innovation = r0
-        self._check(time_s, y, r0 ** 2 / self._S, finite)
+        self._check(time_s, y, r0 ** 2 / self._S, finite, all_finite)
         self.samples += 1
         return self.e
 
-    def _all_used(self, finite: np.ndarray) -> bool:
-        """Every channel in use and finite (the common case: r used as it is).  ``mask`` and
-        ``failed`` change together, in :meth:`_check` only."""
-        return not self.failed and bool(finite.all())
-
-    def _check(self, t: float, y: np.ndarray, nis: np.ndarray, finite: np.ndarray) -> None:
+    def _check(self, t: float, y: np.ndarray, nis: np.ndarray, finite: np.ndarray, all_finite: bool) -> None:
         if self._start_s is None:
             self._start_s = t
         a = min(1.0, self.s.dt_s / NIS_TAU_S)
-        self.nis += a * (np.where(finite, nis, self.nis) - self.nis)
+        # (where every reading is finite, the np.where of the general case are the arrays themselves)
+        self.nis += a * ((nis if all_finite else np.where(finite, nis, self.nis)) - self.nis)
         y32 = y.astype(np.float32)
-        same = (y32 == self._last) & finite
+        same = (y32 == self._last) if all_finite else (y32 == self._last) & finite
         self._same = np.where(same, self._same + 1, 0)
         self._last = y32
         settled = t - self._start_s >= SETTLE_S
