@@ -121,6 +121,7 @@ class Estimator:
         if not np.all(self._act_dmax > 0):
             raise ValueError(f"{schedule.source}: actuator rate limits must be > 0")
         self._u_act = None
+        self._pending_wind = None  # (a, C_nb, v_ned, v_air_b) of the wind update finish() makes
 
     # ------------------------------------------------------------------
     def applied(self, inputs: np.ndarray, airspeed_m_s: float) -> None:
@@ -129,7 +130,11 @@ class Estimator:
         The filter's input is where the actuators will be, not the command: the servo and
         engine models of the design data (first-order lag, rate limit, one step per period
         as the plant moves them) give it from the commands -- the D u term of the wing
-        accelerometers (ailerons act on the wing at once) needs it to a few per cent."""
+        accelerometers (ailerons act on the wing at once) needs it to a few per cent.
+
+        Called once the commands are sent: it first completes the period's :meth:`update`
+        (:meth:`finish`)."""
+        self.finish()
         c = np.asarray(inputs, float)
         v = airspeed_m_s if math.isfinite(airspeed_m_s) else float(self.schedule.speeds_m_s[0])
         u0 = self.schedule.at(v).u0
@@ -147,7 +152,9 @@ class Estimator:
 
     def update(self, time_s: float, imu, gps, wing) -> Measurement | None:
         """One HIL_SENSOR period.  ``gps``: a fresh fix or None; ``wing``: readings (aircraft file order) or
-        None.  None until navigation is aligned (first GPS fix)."""
+        None.  None until navigation is aligned (first GPS fix).  The sensor checks and the wind
+        estimate of the period are completed by :meth:`applied` (see :meth:`finish`)."""
+        self.finish()  # (if the last period's were left: its readings array is refilled below)
         nav = self.nav
         self.time_s = t = float(time_s)
         if not nav.initialised:
@@ -185,19 +192,16 @@ class Estimator:
         else:
             y[N_RIGID_MEAS:] = np.nan
         speed = self.airspeed_m_s if math.isfinite(self.airspeed_m_s) else tas
-        e = self.kf.step(t, y, self.u1, speed)
+        e = self.kf.step(t, y, self.u1, speed, defer_checks=True)  # checks in finish()
         op = self.schedule.at(speed)
         z = op.z0.copy()
         z[self.z_index] += e[:self.n_model]
         v_air_b = z[self.i_uvw]
         self.airspeed_m_s = float(math.sqrt(v_air_b @ v_air_b))
         C, v_ned, _ = nav.shared_kinematics()  # read only here (nav.C_nb, vel_ned_m_s are copies)
-        if self.gps_ok:
+        if self.gps_ok:  # the wind's low-pass (for later periods and the log) in finish()
             a = min(1.0, self.schedule.estimator.dt_s / WIND_TAU_S) if self._n > 1 else 1.0
-            # wind += a ((v_ned - C v_air) - wind), component by component (numpy's element-wise
-            # operations on the same floats), in place
-            w, cv = self.wind_ned_m_s, (C @ v_air_b).tolist()
-            w[:] = [wi + a * ((vi - ci) - wi) for wi, vi, ci in zip(w.tolist(), v_ned.tolist(), cv)]
+            self._pending_wind = (a, C, v_ned, v_air_b.copy())  # (C, v_ned: never changed in place)
         else:  # dead reckoning: air velocity + the wind held
             nav.fuse_air_velocity(C @ v_air_b + self.wind_ned_m_s)
             euler = nav.euler_rad.tolist()  # the fusion moved the attitude
@@ -206,6 +210,20 @@ class Estimator:
         self.z = z
         return Measurement(time_s=t, z=z, airspeed_m_s=self.airspeed_m_s, alt_m=nav.alt_m,
                            north_m=pos[0], east_m=pos[1])
+
+    def finish(self) -> None:
+        """What :meth:`update` left for after the answer, as it only serves later periods and the
+        log: the modal filter's sensor checks and the wind's low-pass.  :meth:`applied` (once the
+        commands are sent) and the next :meth:`update` call it, so nothing is lost; read
+        ``wind_ned_m_s`` or the filter's checks after one of them."""
+        self.kf.finish()
+        pending, self._pending_wind = self._pending_wind, None
+        if pending is not None:
+            a, C, v_ned, v_air_b = pending
+            # wind += a ((v_ned - C v_air) - wind), component by component (numpy's element-wise
+            # operations on the same floats), in place
+            w, cv = self.wind_ned_m_s, (C @ v_air_b).tolist()
+            w[:] = [wi + a * ((vi - ci) - wi) for wi, vi, ci in zip(w.tolist(), v_ned.tolist(), cv)]
 
     # ------------------------------------------------------------------
     def state_record(self, imu):

@@ -401,7 +401,7 @@ class Autopilot:
         # the answer leaves first: what follows (the estimator's actuator model for the next
         # period, the log) runs while the plant steps
         self.hil.send_controls(fr.time_usec, controls, armed=self.flight.armed)
-        if est is not None:
+        if est is not None:  # (and the estimator's sensor checks and wind low-pass, left for after the answer)
             est.applied(controls * self.controller.scale, m.airspeed_m_s)
         self._n_steps += 1
         if self._n_steps % self.log_every:

@@ -99,6 +99,7 @@ class ModalFilter:
         self._gains: dict[bytes, list] = {}  # mask -> [(K, S diagonal) per design]
         self._key = None
         self._recent: dict = {}  # (speed quantum, mask) -> (point, K, S) of the last few keys
+        self._pending_check = None  # the arguments of a deferred _check (step(defer_checks=True))
         self._point = None
         self._K = None
         self._S = None
@@ -160,9 +161,15 @@ class ModalFilter:
         return self._point
 
     # ------------------------------------------------------------------
-    def step(self, time_s: float, y: np.ndarray, u1: np.ndarray, airspeed_m_s: float) -> np.ndarray:
+    def step(self, time_s: float, y: np.ndarray, u1: np.ndarray, airspeed_m_s: float, *,
+             defer_checks: bool = False) -> np.ndarray:
         """One period: predict with the inputs ``u1`` applied over it, update with the readings ``y``
-        (absolute, NaN where missing).  Returns the state deviation e (a view, do not keep)."""
+        (absolute, NaN where missing).  Returns the state deviation e (a view, do not keep).
+
+        ``defer_checks``: the sensor checks of this sample (which only change what later samples
+        use: the channel mask, the NIS averages) are left to :meth:`finish` (or the next step),
+        so a caller can answer first; ``y`` must stay unchanged until then."""
+        self.finish()
         fp = self._matrices(airspeed_m_s)
         e_prior = fp.A_d @ self.e + fp.B_d @ u1
         r = (y - fp.y0) - fp.C @ e_prior - fp.D @ u1
@@ -174,9 +181,19 @@ class ModalFilter:
         used = all_finite and not self.failed
         self.e = e_prior + self._K @ (r0 if used else np.where(self.mask & finite, r, 0.0))
         self.innovation = r0
-        self._check(time_s, y, r0 ** 2 / self._S, finite, all_finite)
+        args = (time_s, y, r0 ** 2 / self._S, finite, all_finite)
+        if defer_checks:
+            self._pending_check = args
+        else:
+            self._check(*args)
         self.samples += 1
         return self.e
+
+    def finish(self) -> None:
+        """Run the sensor checks a ``step(..., defer_checks=True)`` left (nothing if none)."""
+        args, self._pending_check = self._pending_check, None
+        if args is not None:
+            self._check(*args)
 
     def _check(self, t: float, y: np.ndarray, nis: np.ndarray, finite: np.ndarray, all_finite: bool) -> None:
         if self._start_s is None:

@@ -111,7 +111,16 @@ def live(args) -> dict:
             plant_cmd.append("--no-truth")
         if args.perturb:
             plant_cmd += ["--perturb", args.perturb]
-        plant = subprocess.Popen(plant_cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, cwd=ROOT)
+        pin = None
+        if args.pin:  # the plant on the first CPU, this process (the autopilot) on the second
+            cpus = sorted(os.sched_getaffinity(0))
+            if len(cpus) < 2:
+                raise SystemExit("--pin needs two CPUs")
+            pin = (cpus[0], cpus[1])
+        plant = subprocess.Popen(plant_cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, cwd=ROOT,
+                                 preexec_fn=(lambda: os.sched_setaffinity(0, {pin[0]})) if pin else None)
+        if pin:
+            os.sched_setaffinity(0, {pin[1]})
         try:
             while not ready.exists():
                 if plant.poll() is not None:
@@ -409,6 +418,8 @@ def main(argv=None) -> int:
     lv.add_argument("--log-dir", default=None, help="keep the logs here (default: a temporary folder)")
     lv.add_argument("--gcs", default=None, metavar="URL",
                     help="the autopilot's GCS link (as fly's default udpout:127.0.0.1:14550; default: none)")
+    lv.add_argument("--pin", action="store_true",
+                    help="the plant pinned to one CPU and the autopilot to another (sched_setaffinity)")
     lv.add_argument("--profile", action="store_true", help="cProfile the steady part, breakdown per component")
     lv.add_argument("--split", action="store_true",
                     help="un-profiled CPU per period of the socket reads, the rest of the receive, the answer "
