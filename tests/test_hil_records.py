@@ -161,6 +161,10 @@ def test_elastic_samples_are_the_old_unpack(signed):
     for frame, ref in _frames(M.MAVLink_debug_float_array_message, rng, 300, signed, _elastic_args):
         got = elastic.ElasticDecoder().feed(_light(frame))
         _same_record(got, _old_unpack_elastic(np.array(ref.data, dtype=float), ref.time_usec * 1e-6))
+    # a negative mode count is refused as before (unpack_elastic's ValueError)
+    bad = M.MAVLink_debug_float_array_message(5, b"ELASTIC", 0, [-1.0, 2.0] + [0.5] * 56)
+    with pytest.raises(ValueError):
+        elastic.ElasticDecoder().feed(_light(bad.pack(_pair()[0])))
     # a layout longer than one message: reassembled, the same sample as unpacking the whole vector
     values = rng.normal(size=len(elastic.ELASTIC_HEADER) + 4 * 24)
     values[:2] = 12, 12

@@ -110,6 +110,20 @@ def unpack_elastic(values, time_s: float) -> ElasticSample:
     return _SAMPLE(time_s, *arrays, *values[2:len(ELASTIC_HEADER)].tolist())
 
 
+def _one_message_sample(data, nb: int, nt: int, time_s: float) -> ElasticSample:
+    """:func:`unpack_elastic` of one message's floats ``data`` (counts ``nb``, ``nt`` >= 0 read from
+    it, the layout within it): the same numbers, the modal arrays as slices of one array made for
+    this sample (not copies of a shared vector)."""
+    at = len(ELASTIC_HEADER)
+    flat = np.array(data[at:at + 4 * (nb + nt)], dtype=float)
+    arrays, k = [], 0
+    for _name, count in ELASTIC_ARRAYS:
+        n = nb if count == "n_bending" else nt
+        arrays.append(flat[k:k + n])
+        k += n
+    return _SAMPLE(time_s, *arrays, *[float(x) for x in data[2:at]])
+
+
 _SAMPLE = record_maker(ElasticSample)
 if tuple(f.name for f in dataclasses.fields(ElasticSample)) != \
         ("time_s", *(name for name, _ in ELASTIC_ARRAYS), *ELASTIC_HEADER[2:]):
@@ -164,10 +178,13 @@ class ElasticDecoder:
                 self.incomplete += 1
             self._time_usec, self._chunks = msg.time_usec, {}
         data = msg.data
-        if msg.array_id == 0 and not self._chunks and \
-                len(ELASTIC_HEADER) + 4 * (int(round(data[0])) + int(round(data[1]))) <= FLOATS_PER_MESSAGE:
-            # a whole sample in one message (the usual layout): what the reassembly below gives
-            return unpack_elastic(np.array(data, dtype=float), msg.time_usec * 1e-6)
+        if msg.array_id == 0 and not self._chunks:
+            nb, nt = int(round(data[0])), int(round(data[1]))
+            if len(ELASTIC_HEADER) + 4 * (nb + nt) <= FLOATS_PER_MESSAGE:
+                # a whole sample in one message (the usual layout): what the reassembly below gives
+                if nb < 0 or nt < 0:
+                    return unpack_elastic(np.array(data, dtype=float), msg.time_usec * 1e-6)  # (raises)
+                return _one_message_sample(data, nb, nt, msg.time_usec * 1e-6)
         self._chunks[msg.array_id] = list(data)
         if 0 not in self._chunks:
             return None
