@@ -15,19 +15,16 @@ import numpy as np
 
 from .control import Measurement
 from .geo import LocalFrame
+from .nav_ekf import dcm_from_quat
 
 _ELASTIC = re.compile(r"^(q_r|q_l|xi_r|xi_l|s_r|s_l|eta_r|eta_l)(\d+)$")
 
 
 def dcm_body_to_ned(quat_wxyz) -> np.ndarray:
     """Rotation matrix body -> NED of a unit quaternion (scalar first)."""
-    w, x, y, z = quat_wxyz.tolist() if type(quat_wxyz) is np.ndarray and quat_wxyz.dtype == np.float64 \
-        else (float(v) for v in quat_wxyz)  # (the same floats)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    q = quat_wxyz.tolist() if type(quat_wxyz) is np.ndarray and quat_wxyz.dtype == np.float64 \
+        else [float(v) for v in quat_wxyz]  # (the same floats)
+    return dcm_from_quat(q)
 
 
 def _as_slice(positions):
@@ -75,6 +72,12 @@ class MeasurementBuilder:
             raise ValueError(f"gain schedule variables {self.names} do not name each measured value once")
         self._take = np.argsort(np.array(dest))
         self._n_elastic = self.n - 12
+        # the usual layout: every group takes its sample array whole (modes 1..n in order), so z's
+        # elastic values are the arrays concatenated when each has exactly its n values
+        self._whole = [(attr, n_need) for attr, _at, ks, n_need in self._elastic_groups
+                       if isinstance(ks, slice) and ks.start == 0 and ks.stop == n_need]
+        if len(self._whole) != len(self._elastic_groups):
+            self._whole = None
         self.n_bending = sum(1 for _, a, _ in self.elastic_index if a == "q_r")
         self.n_torsion = sum(1 for _, a, _ in self.elastic_index if a == "xi_r")
 
@@ -84,6 +87,13 @@ class MeasurementBuilder:
         uvw = dcm_body_to_ned(state.quat_wxyz).T @ np.asarray(state.vel_ned_m_s, float)
         src = [n, e, d, *np.asarray(state.euler_rad, float)[:3].tolist(), *uvw.tolist(),
                *np.asarray(state.omega_b_rad_s, float)[:3].tolist()]
+        if elastic_sample is not None and self._whole is not None:
+            arrays = [getattr(elastic_sample, attr) for attr, _ in self._whole]
+            if all(type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (k,)
+                   for a, (_, k) in zip(arrays, self._whole)):
+                z = np.concatenate((src, *arrays))[self._take]  # (the loop's values, in one call)
+                return Measurement(time_s=time_s, z=z, airspeed_m_s=float(state.airspeed_true_m_s),
+                                   alt_m=float(state.alt_m), north_m=n, east_m=e)
         if elastic_sample is not None:
             for attr, _at, ks, n_need in self._elastic_groups:
                 v = np.asarray(getattr(elastic_sample, attr))[ks]
