@@ -324,10 +324,12 @@ class ReplayTransport:
         pass
 
 
-def replay_autopilot(package, periods, gains, feedback: str, log_dir, timer=None) -> list[bytes]:
+def replay_autopilot(package, periods, gains, feedback: str, log_dir, timer=None, answers=None) -> list[bytes]:
     """Fly ``package``'s autopilot (``autopilot``, or a copy of it) through the recorded periods
     without sockets; returns every frame it sent (HIL_ACTUATOR_CONTROLS and the rest), in order.
-    ``timer(n_steps)`` is called after each step when given."""
+    ``timer(n_steps)`` is called after each step when given; ``answers`` (a list), when given,
+    gets each period's time [s, perf_counter] from the start of its receive to the end of its
+    answer (``HilClient.send_controls``): the autopilot's share of the lockstep's critical path."""
     import importlib
 
     apm = importlib.import_module(f"{package}.main")
@@ -339,6 +341,19 @@ def replay_autopilot(package, periods, gains, feedback: str, log_dir, timer=None
     # the messages as the link the autopilot opened gives them (light records or pymavlink's)
     fake = ReplayTransport(periods, light_messages=getattr(ap.hil.transport, "light_messages", False))
     ap.hil.transport = fake
+    if answers is not None:
+        clock, started = time.perf_counter, [0.0]
+        poll, send = ap.hil.poll, ap.hil.send_controls
+
+        def timed_poll(*a, **k):
+            started[0] = clock()
+            return poll(*a, **k)
+
+        def timed_send(*a, **k):
+            send(*a, **k)
+            answers.append(clock() - started[0])
+
+        ap.hil.poll, ap.hil.send_controls = timed_poll, timed_send
     n = 0
     try:
         for _ in range(len(periods)):
@@ -366,7 +381,9 @@ def replay(args) -> dict:
     out = {"feedback": args.feedback, "periods": len(periods), "load_before": load_average()}
     blocks = {p: [] for p in packages}  # CPU per period of each block of 250 periods, every run
 
-    def run(package, prof=None):
+    answer_blocks = {p: [] for p in packages}  # median receive-to-answer time of each block
+
+    def run(package, prof=None, answers=None):
         marks = []
 
         def timer(n):
@@ -376,7 +393,7 @@ def replay(args) -> dict:
 
         with tempfile.TemporaryDirectory() as d:
             try:
-                replay_autopilot(package, periods, gains, args.feedback, d, timer)
+                replay_autopilot(package, periods, gains, args.feedback, d, timer, answers)
             finally:
                 if prof is not None:
                     prof.disable()
@@ -384,11 +401,15 @@ def replay(args) -> dict:
 
     for _ in range(args.repeats):
         for package in packages:
-            marks = run(package)
+            answers = []
+            marks = run(package, answers=answers)
             blocks[package] += [(marks[k + 250] - marks[k]) / 250 * 1e6 for k in range(warm, len(marks) - 250, 250)]
+            answer_blocks[package] += [sorted(answers[k:k + 250])[125] * 1e6 for k in range(warm, len(answers) - 250, 250)]
     for package in packages:
         b = sorted(blocks[package])
-        res = {"cpu_us_per_period_best_block": round(b[0], 1), "cpu_us_per_period_median_block": round(b[len(b) // 2], 1)}
+        a = sorted(answer_blocks[package])
+        res = {"cpu_us_per_period_best_block": round(b[0], 1), "cpu_us_per_period_median_block": round(b[len(b) // 2], 1),
+               "receive_to_answer_us_best_block": round(a[0], 1), "receive_to_answer_us_median_block": round(a[len(a) // 2], 1)}
         if args.profile:
             prof = cProfile.Profile(_time.process_time)
             marks = run(package, prof)
