@@ -418,17 +418,43 @@ def test_one_compiled_call_per_period_gives_the_separate_calls_numbers(fa):
         np.testing.assert_allclose(V, [fa.velocities(row) for row in ref[n - n_rows:]], rtol=1e-12, atol=1e-12)
 
 
+def test_the_per_period_integration_gives_the_fused_calls_numbers(fa):
+    # Plant._integrate (rk4_steps, then V of the last row) against rk4_trajectory_velocities
+    plant = make_plant(PlantConfig(sensors=SensorConfig(noise=False), perturb_velocity={"v": 5.0, "q": 0.05}), fa=fa)
+    k, mt = plant.kernel, fa.tensors
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 5):
+        x = plant.x + 1e-3 * rng.standard_normal(plant.x.size)
+        u = plant.trim.u0 + 1e-2 * rng.standard_normal(plant.trim.u0.size)
+        traj, V = plant._integrate(0.0, x, u, n, True)
+        ref, V_ref = k.rk4_trajectory_velocities(0.0, x, u, plant.env, mt, plant.h, n, n)
+        assert np.array_equal(traj, ref) and np.array_equal(V, V_ref)
+        traj, V = plant._integrate(0.0, x, u, n, False)
+        assert np.array_equal(traj, ref) and V is None
+
+
 def test_a_refused_compiled_call_falls_back_to_the_separate_calls(fa, tmp_path):
-    # when the fused call raises, step() takes the separate calls: same log, same readings
+    # when the last row's solve raises, step() solves the rows one by one: same log, same readings
     import types
 
     def run(log_dir, refuse):
         plant = make_plant(PlantConfig(seed=4), fa=fa, log_dir=log_dir)
+        plant.compiled_period = False  # the per-period path (Plant._integrate)
         if refuse:
-            def refused(*args):
-                raise ZeroDivisionError("refused for the test")
-            plant.kernel = types.SimpleNamespace(**vars(plant.kernel))  # not the shared namespace
-            plant.kernel.rk4_trajectory_velocities = refused
+            k = plant.kernel = types.SimpleNamespace(**vars(plant.kernel))  # not the shared namespace
+            steps, velocities, after_steps = k.rk4_steps, k.velocities, [False]
+
+            def rk4_steps(*args):
+                steps(*args)
+                after_steps[0] = True
+
+            def refused_after_steps(x, mt):
+                if after_steps[0]:
+                    after_steps[0] = False
+                    raise ZeroDivisionError("refused for the test")
+                return velocities(x, mt)
+
+            k.rk4_steps, k.velocities = rk4_steps, refused_after_steps
         cmd = plant.trim_command.copy()
         cmd[AILERON] = 0.2
         out = [plant.step(cmd) for _ in range(30)]

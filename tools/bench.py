@@ -34,6 +34,8 @@ caught by the spin / blocked (on by default; ``HALE_SITL_SPIN_US=0``: the loop w
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import multiprocessing
 import os
@@ -461,6 +463,98 @@ def closed_loop(feedback: str, sim_s: float, sensor_rate_hz: float = 250.0) -> d
     return out
 
 
+class _StageTimer:
+    """Thread CPU [us] spent inside wrapped methods, inclusive, summed per stage (one process)."""
+
+    def __init__(self) -> None:
+        self.cpu, self.wall, self.calls = {}, {}, {}
+
+    def wrap(self, owner, name: str, stage: str) -> None:
+        f = getattr(owner, name)
+        cpu, wall, calls = self.cpu, self.wall, self.calls
+        cpu[stage], wall[stage], calls[stage] = 0.0, 0.0, 0
+        tt, mono = time.thread_time, time.monotonic
+
+        def timed(*a, **k):
+            c0, w0 = tt(), mono()
+            try:
+                return f(*a, **k)
+            finally:
+                cpu[stage] += tt() - c0
+                wall[stage] += mono() - w0
+                calls[stage] += 1
+
+        setattr(owner, name, timed)
+
+
+def plant_live_stages(feedback: str, sim_s: float) -> dict:
+    """The plant's per-period cost in a live ``fly --fast`` (this process is the plant: the
+    ``hale-sitl plant --lockstep`` of ``fly``; the bundled autopilot a subprocess as ``fly``
+    starts it), split by the run loop's stages in thread CPU time [us per period]: ``step``
+    (Plant.step), ``send`` (the period's messages built, encoded, the datagram sent, the sent
+    frames' tlog records), of it ``sendto`` and ``tlog_sent``, ``truth_rows`` (the previous
+    step's rows, written while the autopilot computes), ``wait`` (the lockstep wait: spin, receive,
+    parse, decode; its wall time too), of it ``handle`` (the answer to an ActuatorCommand) and
+    ``tlog_received``.  ``critical`` = step + send - tlog_sent + handle: what the autopilot waits
+    for besides its own work and the socket; ``off_path`` = truth rows + tlog."""
+    import threading
+
+    from hale_sitl import cli, cli_fly
+    from hale_sitl.mavlink import hil as hil_mod, tlog as tlog_mod, transport as tr_mod
+    from hale_sitl.runtime import loop as loop_mod, plant as plant_mod
+
+    timer = _StageTimer()
+    timer.wrap(plant_mod.Plant, "step", "step")
+    timer.wrap(plant_mod.Plant, "commit_truth", "truth_rows")
+    timer.wrap(loop_mod.RunLoop, "_send", "send")
+    timer.wrap(loop_mod.RunLoop, "_lockstep_command", "wait")
+    timer.wrap(loop_mod.RunLoop, "run", "run")
+    timer.wrap(hil_mod.HilLink, "_handle", "handle")
+    timer.wrap(tr_mod.UdpServerTransport, "_send_to", "sendto")
+    timer.wrap(tlog_mod.TlogWriter, "write", "tlog_write")
+    timer.wrap(tlog_mod.TlogWriter, "write_many", "tlog_write_many")
+    timer.wrap(tlog_mod.TlogWriter, "write_received_many", "tlog_received")
+    gains = cli_fly._gains_path(argparse.Namespace(gains=None, aircraft=None, modes=(2, 2), altitude=18000.0))
+    with tempfile.TemporaryDirectory() as d:
+        ready = Path(d) / "ready.json"
+        argv = ["plant", "--hil", "udpin:127.0.0.1:0", "--lockstep", "--ready-file", str(ready), "--log-dir", d,
+                "--duration", repr(sim_s)] + (["--no-truth"] if feedback == "estimated" else [])
+        procs = []
+
+        def autopilot():
+            for _ in range(6000):
+                if ready.exists():
+                    break
+                time.sleep(0.05)
+            port = json.loads(ready.read_text())["hil"].rsplit(":", 1)[1]
+            procs.append(subprocess.Popen(
+                [sys.executable, "-m", "autopilot.main", "--hil", f"udpout:127.0.0.1:{port}", "--gains", str(gains),
+                 "--feedback", feedback, "--log-dir", d, "--airspeed", "50.0", "--no-gcs"],
+                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+
+        th = threading.Thread(target=autopilot, daemon=True)
+        th.start()
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err):
+            code = cli.main(argv)
+        th.join()
+        for p in procs:  # as fly: the plant ends the run, the autopilot is told to stop
+            p.terminate()
+            p.wait(timeout=30)
+        if code != 0:
+            raise RuntimeError(f"the plant exited {code}: {err.getvalue()[-2000:]}")
+        summary = json.loads((Path(d) / "plant-summary.json").read_text())
+    n = max(timer.calls["step"], 1)
+    us = {k: round(v / n * 1e6, 1) for k, v in timer.cpu.items()}
+    us["tlog_sent"] = round(us.pop("tlog_write") + us.pop("tlog_write_many"), 1)
+    us["wait_wall"] = round(timer.wall["wait"] / n * 1e6, 1)
+    us["critical"] = round(us["step"] + us["send"] - us["tlog_sent"] + us["handle"], 1)
+    us["off_path"] = round(us["truth_rows"] + us["tlog_sent"] + us["tlog_received"], 1)
+    us["loop_rest"] = round(us["run"] - us["step"] - us["send"] - us["wait"] - us["truth_rows"], 1)
+    return {"feedback": feedback, "exit": code, "periods": n, "real_time_factor": summary.get("real_time_factor"),
+            "plant_us_per_period": us}
+
+
 def batch_only(sim_s: float) -> dict:
     """The rhs inside numba and ``Plant.run`` (sensors on; compiled periods where the tree has
     them) for ``sim_s`` simulated seconds, two runs each without and with a truth log: real-time
@@ -512,7 +606,16 @@ def main(argv=None) -> int:
                     help="only the rhs and the batch plant (Plant.run, two runs each, wall and CPU): one JSON line; "
                          "e.g. of another tree, for a before/after in one session: PYTHONPATH=TREE python "
                          "tools/bench.py --batch-only")
+    ap.add_argument("--plant-live", action="store_true",
+                    help="only the plant's stages in a live fly --fast per --modes (this process is the plant, "
+                         "the bundled autopilot a subprocess; --fly-s simulated seconds): one JSON document")
     args = ap.parse_args(argv)
+    if args.plant_live:
+        res = {"load_before": load_average(),
+               "plant_live": [plant_live_stages(m, args.fly_s) for m in args.modes.split(",") if m],
+               "load_after": load_average()}
+        print(json.dumps(res, indent=1))
+        return 0
     if args.batch_only:
         print(json.dumps(batch_only(args.batch_s)))
         return 0

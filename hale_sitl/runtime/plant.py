@@ -319,15 +319,15 @@ class Plant:
         if recorder is not None:
             d, _V = self._derived(self.x[None, :])
             recorder.append(0.0, self.x, self.actuators.u, self.actuators.command, d[0])
-        # compile (or load from numba's cache) the integrator now, before any autopilot
-        # connects: a first compile takes tens of seconds, longer than PX4 waits for sensors
-        # (both forms: step() falls back to the separate calls when the fused one raises)
-        self.kernel.rk4_trajectory_velocities(0.0, self.x, self.actuators.u, self.env, mt, self.h, 1, 1)
-        self.kernel.rk4_trajectory(0.0, self.x, self.actuators.u, self.env, mt, self.h, 1)
         self.aux = self._check()
         self.output = self._measure(self.aux)
-        if self.compiled_period:  # and step()'s one-period kernel (its first compile: tens of seconds)
+        # compile (or load from numba's cache) what step() calls now, before any autopilot
+        # connects: a first compile takes tens of seconds, longer than PX4 waits for sensors.
+        # The one-period kernel compiles the per-period path's integrator with it (rk4_steps and
+        # velocities, the functions _integrate calls): loaded from that compile's cache here
+        if self.compiled_period:
             self._warm_step_kernel()
+        self._integrate(0.0, self.x, self.actuators.u, 1, True, warm=True)
 
     # ---------------------------------------------------------- settings
     @property
@@ -464,22 +464,30 @@ class Plant:
         if pending is not None and self.recorder is not None:
             self._write_truth(*pending)
 
-    def _integrate(self, t: float, x: np.ndarray, u: np.ndarray, n: int, with_velocities: bool):
-        """The period's ``n`` RK4 sub-steps: (trajectory (n, n_state), V of every row or None).  A
-        solve the compiled kernel refuses (non-finite or singular M) gives the separate calls, each
-        with its own fallback (NaN states, caught by the checks)."""
+    def _integrate(self, t: float, x: np.ndarray, u: np.ndarray, n: int, with_velocities: bool, warm: bool = False):
+        """The period's ``n`` RK4 sub-steps: (trajectory (n, n_state), V of every row or None), the
+        numbers of ``rk4_trajectory_velocities`` (``rk4_steps`` from V = M^-1 p of ``x``, which gives
+        V of every row but the last; the last one's solve here), from the functions the one-period
+        kernel compiles anyway (nothing more to compile for this path).  A solve the compiled kernel
+        refuses (non-finite or singular M): in the steps, a NaN trajectory (caught by the checks);
+        in the last row's V, None (V row by row in :meth:`_derived`, NaN where refused).  ``warm``:
+        the compile only (nothing of the plant changes)."""
         k, mt, env = self.kernel, self.fa.tensors, self.env
         fallback = (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError)
-        if with_velocities:
-            try:
-                return k.rk4_trajectory_velocities(t, x, u, env, mt, self.h, n, n)
-            except fallback:
-                pass  # the separate calls: V row by row (NaN where refused) in _derived
+        traj, V_rows = np.empty((n, x.size)), np.empty((n, self.layout.n_velocity))
         try:
-            return k.rk4_trajectory(t, x, u, env, mt, self.h, n), None
+            k.rk4_steps(t, x, k.velocities(x, mt), u, env, mt, self.h, n, traj, V_rows, traj[0], False)
         except fallback as e:
-            self._diverged_in_kernel = f"{type(e).__name__}: {e}"
+            if not warm:
+                self._diverged_in_kernel = f"{type(e).__name__}: {e}"
             return np.full((n, x.size), np.nan), None
+        if not with_velocities:
+            return traj, None
+        try:
+            V_rows[n - 1] = k.velocities(traj[n - 1], mt)
+        except fallback:
+            return traj, None
+        return traj, V_rows
 
     def run(self, duration_s: float, controller=None, sample_log: list | None = None) -> PlantOutput:
         """Batch: step for ``duration_s`` [s]; ``controller(output) -> command``
