@@ -353,3 +353,29 @@ def crc_extra(msg_id: int) -> int | None:
 
 
 __all__ += ["LightMessage", "crc_extra", "crc_x25", "decode_checked_light", "decode_frame_light"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Added for the plant's per-period messages (issue 9): a hot message given by its pymavlink
+# constructor's arguments, without the message object.  The functions above are unchanged.
+
+def fields_packer(cls):
+    """``pack(*args) -> PayloadMessage`` for a :data:`HOT_MESSAGES` type ``cls``, ``args`` what its
+    pymavlink constructor takes, in its order (arrays as sequences, char fields as bytes): the
+    payload its ``pack`` would frame, in wire order, without building the message."""
+    layout = _LAYOUTS[cls.id]
+    if layout.cls is not cls:
+        raise ValueError(f"{cls.__name__} is not one of the hot messages")
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    chars = {name for name, t in zip(cls.fieldnames, cls.fieldtypes) if t == "char"}
+    parts = []
+    for name in cls.ordered_fieldnames:
+        n = lengths[name]
+        parts.extend([f"a_{name}[{i}]" for i in range(n)] if n and name not in chars else [f"a_{name}"])
+    args = ", ".join(f"a_{name}" for name in cls.fieldnames)
+    ns = {"S": layout.struct.pack, "P": PayloadMessage, "L": layout}
+    exec(f"def pack({args}):\n    return P(L, S({', '.join(parts)}))\n", ns)  # noqa: S102 -- from the dialect
+    return ns["pack"]
+
+
+__all__ += ["fields_packer"]

@@ -40,7 +40,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from hale_sitl.sensors.samples import ActuatorCommand, ElasticSample, GpsSample, ImuSample, StateTruth
 
-from . import channels, codec, elastic, fastcodec, wingsens
+from . import channels, codec, elastic, fastcodec, hil_payloads, wingsens
 from .streams import StreamScheduler
 from .tlog import TlogWriter
 from .transport import (DEFAULT_URL, TcpServerTransport, Transport, UdpClientTransport, UdpServerTransport, open_link,
@@ -130,6 +130,7 @@ class HilLink:
                                                 light_messages=True)
         self.stats = HilCounters()
         self._heartbeat = StreamScheduler({M.MAVLINK_MSG_ID_HEARTBEAT: 1.0})
+        self._ticked: float | None = None  # the simulation time _tick last asked the heartbeat's scheduler
         self.streams = StreamScheduler({M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: None,
                                         M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY: elastic_rate_hz or None})
         """Rates settable by the autopilot: HIL_STATE_QUATERNION (off by
@@ -180,6 +181,11 @@ class HilLink:
         self.transport.send(fastcodec.fast(msg), time_s=time_s)
 
     def _tick(self, time_s: float) -> None:
+        # each send_* of a period asks: the scheduler once per simulation time (a second ask at
+        # the same time is never due)
+        if time_s == self._ticked:
+            return
+        self._ticked = time_s
         if self._heartbeat.due(time_s):
             self._send(M.MAVLink_heartbeat_message(
                 M.MAV_TYPE_GENERIC, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3), time_s)
@@ -221,18 +227,18 @@ class HilLink:
                 fields_updated |= codec.HIL_SENSOR_MAG
             if self._baro_every_call or 2 in due:
                 fields_updated |= codec.HIL_SENSOR_BARO | codec.HIL_SENSOR_DIFF_PRESSURE
-        msg = codec.encode_hil_sensor(imu, fields_updated)
-        msg.time_usec = codec.time_usec(time_s)
-        self._send(msg, time_s)
-        self.last_sensor_time_usec = msg.time_usec
+        t_us = codec.time_usec(time_s)
+        # the payload of codec.encode_hil_sensor's message stamped t_us, without the message object
+        self.transport.send(hil_payloads.hil_sensor(t_us, imu, fields_updated), time_s=time_s)
+        self.last_sensor_time_usec = t_us
         self._sensor_seq += 1
         self.stats.sensors_sent += 1
-        return msg.time_usec
+        return t_us
 
     def send_gps(self, time_s: float, gps: GpsSample) -> None:
         """Send one HIL_GPS (stamped with ``gps.time_s``)."""
         self._tick(time_s)
-        self._send(codec.encode_hil_gps(gps), time_s)
+        self.transport.send(hil_payloads.hil_gps(gps), time_s=time_s)  # codec.encode_hil_gps's payload
 
     def send_state(self, time_s: float, truth: StateTruth) -> bool:
         """Send HIL_STATE_QUATERNION if due at the interval the autopilot
@@ -240,7 +246,7 @@ class HilLink:
         self._tick(time_s)
         if not self.truth or not self._take_due(M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, time_s):
             return False
-        self._send(codec.encode_hil_state_quaternion(truth), time_s)
+        self.transport.send(hil_payloads.hil_state_quaternion(truth), time_s=time_s)  # codec.encode_hil_state_quaternion's
         return True
 
     def send_elastic(self, time_s: float, sample: ElasticSample, force: bool = False) -> bool:
@@ -255,15 +261,15 @@ class HilLink:
         due = self._take_due(ELASTIC_MSG_ID, time_s)
         if not (due or force):
             return False
-        for msg in elastic.encode_elastic(sample):
-            self._send(msg, time_s)
+        for msg in hil_payloads.elastic(sample):  # elastic.encode_elastic's payloads
+            self.transport.send(msg, time_s=time_s)
         return True
 
     def send_wing(self, time_s: float, readings) -> None:
         """Send the wing sensors' readings (one DEBUG_FLOAT_ARRAY "WINGSENS"), every period."""
         if readings is None or len(readings) == 0:
             return
-        self._send(wingsens.encode_wingsens(time_s, readings, self.wing_layout), time_s)
+        self.transport.send(hil_payloads.wingsens(time_s, readings, self.wing_layout), time_s=time_s)
 
     # -------------------------------------------------------- receiving
     def _foreign(self, msg) -> bool:

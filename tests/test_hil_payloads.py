@@ -1,0 +1,188 @@
+"""The plant's per-period HIL messages packed straight from the records (hale_sitl/mavlink/hil_payloads.py)
+against the reference encoders (codec / elastic / wingsens, pymavlink message objects) and pymavlink's own
+``pack``: the same bytes over random values (NaN, inf, out of range included), MAVLink 2, with and
+without signing; and HilLink's datagrams and tlog against the reference encoders' frames."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as M
+
+from hale_sitl.mavlink import codec, elastic, fastcodec, hil_payloads, wingsens
+from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth
+
+
+def _x(rng, shape=()):
+    """Random floats over many magnitudes, now and then NaN / inf / huge (saturation)."""
+    v = rng.normal(0.0, 10.0 ** rng.integers(-3, 7), shape)
+    special = rng.random(shape) < 0.04
+    return np.where(special, rng.choice([np.nan, np.inf, -np.inf, 1e12, -1e12], shape), v)
+
+
+def _imu(rng, t):
+    return ImuSample(time_s=t, accel_b_m_s2=_x(rng, 3), gyro_b_rad_s=_x(rng, 3), mag_b_gauss=_x(rng, 3),
+                     abs_pressure_pa=float(_x(rng)), diff_pressure_pa=float(_x(rng)), pressure_alt_m=float(_x(rng)),
+                     temperature_c=float(_x(rng)))
+
+
+def _gps(rng, t):
+    return GpsSample(time_s=t, lat_deg=float(rng.uniform(-90, 90)), lon_deg=float(rng.uniform(-180, 180)),
+                     alt_m=float(_x(rng)), vel_ned_m_s=_x(rng, 3) if rng.random() < 0.9 else np.zeros(3),
+                     eph_m=float(abs(_x(rng))), epv_m=float(abs(_x(rng))))
+
+
+def _truth(rng, t):
+    return StateTruth(time_s=t, lat_deg=float(rng.uniform(-90, 90)), lon_deg=float(rng.uniform(-180, 180)),
+                      alt_m=float(_x(rng)), vel_ned_m_s=_x(rng, 3), quat_wxyz=rng.normal(size=4),
+                      omega_b_rad_s=_x(rng, 3), accel_b_m_s2=_x(rng, 3), airspeed_true_m_s=float(_x(rng)),
+                      airspeed_indicated_m_s=float(_x(rng)), euler_rad=rng.normal(size=3))
+
+
+def _elastic(rng, t, nb, nt):
+    arrays = {name: _x(rng, nb if count == "n_bending" else nt) for name, count in elastic.ELASTIC_ARRAYS}
+    return ElasticSample(time_s=t, **arrays, **{n: float(_x(rng)) for n in elastic.ELASTIC_HEADER[2:]})
+
+
+def _pair(signed):
+    out = []
+    for _ in range(2):
+        mav = M.MAVLink(None, srcSystem=7, srcComponent=3)
+        mav.seq = 250
+        if signed:
+            mav.signing.secret_key = bytes(range(32))
+            mav.signing.link_id = 5
+            mav.signing.timestamp = 123456789012
+            mav.signing.sign_outgoing = True
+        out.append(mav)
+    return out
+
+
+def _same(reference, payloads, mavs):
+    """``reference()`` (the reference encoders' messages) and ``payloads()`` (ours) give the same
+    bytes, or both refuse the input with the same error."""
+    try:
+        ref_msgs = reference()
+    except (ValueError, OverflowError) as e:
+        with pytest.raises(type(e)):
+            payloads()
+        return
+    fast_msgs = payloads()
+    ref, fast = mavs
+    assert len(ref_msgs) == len(fast_msgs)
+    for r, f in zip(ref_msgs, fast_msgs):
+        expected = r.pack(ref)  # pymavlink's own pack of the reference encoder's message
+        ref.seq = (ref.seq + 1) % 256
+        assert isinstance(f, fastcodec.PayloadMessage)
+        assert f.pack(fast) == expected
+        fast.seq = (fast.seq + 1) % 256
+        assert fast.signing.timestamp == ref.signing.timestamp
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_the_payloads_are_the_reference_encoders_bytes(signed):
+    rng = np.random.default_rng(17 + signed)
+    mavs = _pair(signed)
+    for i in range(400):
+        t = float(rng.choice([rng.uniform(0, 1e5), 0.0, -1.0, np.nan, 1e16])) if i % 7 == 0 else rng.uniform(0, 1e5)
+        imu = _imu(rng, float(rng.uniform(0, 1e5)))  # its own stamp is not the one sent
+        fields = int(rng.integers(0, 2**32))
+
+        def sensor():
+            ref = codec.encode_hil_sensor(imu, fields)
+            ref.time_usec = codec.time_usec(t)  # what HilLink.send_sensors sent
+            return [ref]
+
+        _same(sensor, lambda: [hil_payloads.hil_sensor(codec.time_usec(t), imu, fields)], mavs)
+        gps, truth = _gps(rng, t), _truth(rng, t)
+        _same(lambda: [codec.encode_hil_gps(gps)], lambda: [hil_payloads.hil_gps(gps)], mavs)
+        _same(lambda: [codec.encode_hil_state_quaternion(truth)], lambda: [hil_payloads.hil_state_quaternion(truth)],
+              mavs)
+        nb, nt = (int(v) for v in rng.integers(0, 14, 2))  # up to three messages
+        sample = _elastic(rng, t, nb, nt)
+        _same(lambda: elastic.encode_elastic(sample), lambda: hil_payloads.elastic(sample), mavs)
+        readings = _x(rng, int(rng.integers(0, wingsens.MAX_CHANNELS + 1)))
+        layout = int(rng.integers(0, 2**24))
+        _same(lambda: [wingsens.encode_wingsens(t, readings, layout)],
+              lambda: [hil_payloads.wingsens(t, readings, layout)], mavs)
+
+
+def test_too_many_wing_channels_are_refused_as_before():
+    with pytest.raises(ValueError):
+        wingsens.encode_wingsens(0.0, np.zeros(wingsens.MAX_CHANNELS + 1), 0)
+    with pytest.raises(ValueError):
+        hil_payloads.wingsens(0.0, np.zeros(wingsens.MAX_CHANNELS + 1), 0)
+
+
+def test_a_mavlink1_link_packs_the_same_message():
+    rng = np.random.default_rng(5)
+    ref, fast = _pair(False)
+    imu = _imu(rng, 1.0)
+    msg = codec.encode_hil_sensor(imu, 7)
+    msg.time_usec = 123
+    assert hil_payloads.hil_sensor(123, imu, 7).pack(fast, force_mavlink1=True) == msg.pack(ref, force_mavlink1=True)
+
+
+def test_hil_link_sends_the_reference_encoders_frames(tmp_path):
+    # HilLink over loopback: every frame it sends (datagram and tlog) against the frames of the
+    # reference encoders packed by pymavlink with the same ids and sequence numbers
+    from hale_sitl.mavlink.hil import HilLink
+    from hale_sitl.mavlink.tlog import TlogWriter
+    from hale_sitl.mavlink.transport import UdpClientTransport
+
+    rng = np.random.default_rng(8)
+    tlog = TlogWriter(tmp_path / "hil.tlog")
+    link = HilLink("udpin:127.0.0.1:0", tlog=tlog, wing_channels=("a", "b", "c"), elastic_rate_hz=250.0)
+    peer = UdpClientTransport("127.0.0.1", link.transport.local_address[1], system_id=1, component_id=1)
+    expected, got = [], []
+    try:
+        peer.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_GENERIC, 0, 0, 0, 3))
+        for _ in range(50):
+            if link.poll(0.05) is None and link.transport.peers:
+                break
+        link.streams.set_interval(M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 4000.0)
+        every = (codec.HIL_SENSOR_ACCEL | codec.HIL_SENSOR_GYRO | codec.HIL_SENSOR_MAG | codec.HIL_SENSOR_BARO
+                 | codec.HIL_SENSOR_DIFF_PRESSURE)
+        for k in range(30):  # 0.12 s: one HEARTBEAT (1 Hz), first
+            t = k / 250.0
+            imu, gps, truth, sample, wing = _imu(rng, t), _gps(rng, t), _truth(rng, t), _elastic(rng, t, 2, 2), _x(rng, 3)
+            gps = dataclasses.replace(gps, vel_ned_m_s=np.nan_to_num(gps.vel_ned_m_s))  # (NaN: no course, refused)
+            with link.coalesced():
+                link.send_gps(t, gps)
+                link.send_state(t, truth)
+                link.send_elastic(t, sample)
+                link.send_wing(t, wing)
+                link.send_sensors(t, imu)
+            sensor = codec.encode_hil_sensor(imu, every)
+            sensor.time_usec = codec.time_usec(t)
+            expected += [codec.encode_hil_gps(gps), codec.encode_hil_state_quaternion(truth),
+                         *elastic.encode_elastic(sample), wingsens.encode_wingsens(t, wing, wingsens.layout_id("abc")),
+                         sensor]
+        for _ in range(100):
+            msgs = peer.recv(0.2)
+            if not msgs:
+                break
+            got += [bytes(m.get_msgbuf()) for m in msgs]
+    finally:
+        peer.close()
+        link.close()
+        tlog.close()
+    assert got[0][7] == M.MAVLINK_MSG_ID_HEARTBEAT
+    ref = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    ref.seq = (got[0][4] + 1) % 256
+    want = []
+    for m in expected:
+        want.append(m.pack(ref))
+        ref.seq = (ref.seq + 1) % 256
+    assert got[1:] == want
+    # the tlog: the peer's HEARTBEAT received, then every frame sent, each after an 8-byte stamp
+    data = (tmp_path / "hil.tlog").read_bytes()
+    logged, at = [], 0
+    while at < len(data):
+        at += 8
+        n = data[at + 1] + 12 + (13 if data[at + 2] & 1 else 0)
+        logged.append(data[at:at + n])
+        at += n
+    assert logged[0][7] == M.MAVLINK_MSG_ID_HEARTBEAT and logged[1] == got[0] and logged[2:] == want
