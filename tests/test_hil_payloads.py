@@ -186,3 +186,28 @@ def test_hil_link_sends_the_reference_encoders_frames(tmp_path):
         logged.append(data[at:at + n])
         at += n
     assert logged[0][7] == M.MAVLINK_MSG_ID_HEARTBEAT and logged[1] == got[0] and logged[2:] == want
+
+
+def test_the_link_decodes_the_actuators_as_the_reference_decoder():
+    # HilLink._handle's own HIL_ACTUATOR_CONTROLS decode against channels.decode_actuators, from
+    # pymavlink's message and from the light record of its frame
+    from hale_sitl.mavlink import channels
+    from hale_sitl.mavlink.hil import HilLink
+
+    rng = np.random.default_rng(11)
+    link = HilLink("udpin:127.0.0.1:0")
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    try:
+        for _ in range(200):
+            controls = [float(v) for v in _x(rng, 16)]
+            msg = M.MAVLink_hil_actuator_controls_message(int(rng.integers(0, 2**63)), controls,
+                                                          int(rng.integers(0, 256)), int(rng.integers(0, 2**63)))
+            light = fastcodec.decode_frame_light(msg.pack(mav))
+            for m in (msg, light):
+                link._handle(m)
+                got, want = link.latest, channels.decode_actuators(m)
+                assert got.time_s == want.time_s and got.lockstep == want.lockstep and got.source == want.source
+                assert np.array_equal(got.controls, want.controls, equal_nan=True)
+                assert got.controls.dtype == want.controls.dtype and got.controls.shape == want.controls.shape
+    finally:
+        link.close()
