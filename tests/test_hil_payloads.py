@@ -103,6 +103,9 @@ def test_the_payloads_are_the_reference_encoders_bytes(signed):
         nb, nt = (int(v) for v in rng.integers(0, 14, 2))  # up to three messages
         sample = _elastic(rng, t, nb, nt)
         _same(lambda: elastic.encode_elastic(sample), lambda: hil_payloads.elastic(sample), mavs)
+        flat = elastic.pack_elastic(sample).tolist()  # the layout by a second route
+        assert np.array_equal(elastic.elastic_values(sample), flat + [0.0] * (-len(flat) % elastic.FLOATS_PER_MESSAGE),
+                              equal_nan=True)
         readings = _x(rng, int(rng.integers(0, wingsens.MAX_CHANNELS + 1)))
         layout = int(rng.integers(0, 2**24))
         _same(lambda: [wingsens.encode_wingsens(t, readings, layout)],

@@ -110,7 +110,18 @@ def unpack_elastic(values, time_s: float) -> ElasticSample:
 def encode_elastic(sample: ElasticSample) -> list:
     """ElasticSample -> list of ``DEBUG_FLOAT_ARRAY`` messages (one unless the
     layout exceeds 58 floats)."""
-    # the floats of pack_elastic(sample), as Python floats, without the intermediate arrays
+    values = elastic_values(sample)
+    n_msgs = len(values) // FLOATS_PER_MESSAGE
+    t_us = time_usec(sample.time_s)
+    name = ELASTIC_NAME.encode("ascii")
+    return [mavlink.MAVLink_debug_float_array_message(
+                t_us, name, k, values[k * FLOATS_PER_MESSAGE:(k + 1) * FLOATS_PER_MESSAGE])
+            for k in range(n_msgs)]
+
+
+def elastic_values(sample: ElasticSample) -> list:
+    """The floats of :func:`pack_elastic` as Python floats, without the intermediate arrays, zero-padded
+    to whole messages (what :func:`encode_elastic` sends)."""
     nb, nt = _mode_counts(sample)
     values = [float(nb), float(nt)] + [float(getattr(sample, n)) for n in ELASTIC_HEADER[2:]]
     for name, _ in ELASTIC_ARRAYS:
@@ -118,12 +129,7 @@ def encode_elastic(sample: ElasticSample) -> list:
         values += (a.ravel() if type(a) is np.ndarray and a.dtype == np.float64
                    else np.asarray(a, dtype=float).ravel()).tolist()
     n_msgs = max(1, math.ceil(len(values) / FLOATS_PER_MESSAGE))
-    values += [0.0] * (n_msgs * FLOATS_PER_MESSAGE - len(values))
-    t_us = time_usec(sample.time_s)
-    name = ELASTIC_NAME.encode("ascii")
-    return [mavlink.MAVLink_debug_float_array_message(
-                t_us, name, k, values[k * FLOATS_PER_MESSAGE:(k + 1) * FLOATS_PER_MESSAGE])
-            for k in range(n_msgs)]
+    return values + [0.0] * (n_msgs * FLOATS_PER_MESSAGE - len(values))
 
 
 class ElasticDecoder:

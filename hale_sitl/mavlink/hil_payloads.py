@@ -21,7 +21,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from .codec import PA_PER_HPA, G0_M_S2, _f, _i16, _i32, _u16, _sat_int, course_over_ground_cdeg, deg_e7, time_usec
-from .elastic import ELASTIC_ARRAYS, ELASTIC_HEADER, ELASTIC_NAME, FLOATS_PER_MESSAGE, _mode_counts
+from .elastic import ELASTIC_NAME, FLOATS_PER_MESSAGE, elastic_values
 from .fastcodec import fields_packer
 from .wingsens import MAX_CHANNELS, WINGSENS_ARRAY_ID, WINGSENS_NAME
 
@@ -62,17 +62,10 @@ def hil_state_quaternion(truth):
 
 def elastic(sample) -> list:
     """The ELASTIC DEBUG_FLOAT_ARRAY(s) of ``sample`` (``elastic.encode_elastic``'s fields)."""
-    nb, nt = _mode_counts(sample)
-    values = [float(nb), float(nt)] + [float(getattr(sample, n)) for n in ELASTIC_HEADER[2:]]
-    for name, _ in ELASTIC_ARRAYS:
-        a = getattr(sample, name)
-        values += (a.ravel() if type(a) is np.ndarray and a.dtype == np.float64
-                   else np.asarray(a, dtype=float).ravel()).tolist()
-    n_msgs = max(1, math.ceil(len(values) / FLOATS_PER_MESSAGE))
-    values += [0.0] * (n_msgs * FLOATS_PER_MESSAGE - len(values))
+    values = elastic_values(sample)
     t_us = time_usec(sample.time_s)
     return [_FLOATS(t_us, _ELASTIC_NAME, k, values[k * FLOATS_PER_MESSAGE:(k + 1) * FLOATS_PER_MESSAGE])
-            for k in range(n_msgs)]
+            for k in range(len(values) // FLOATS_PER_MESSAGE)]
 
 
 _WING_ZEROS = [0.0] * FLOATS_PER_MESSAGE
