@@ -214,3 +214,16 @@ def test_the_link_decodes_the_actuators_as_the_reference_decoder():
                 assert got.controls.dtype == want.controls.dtype and got.controls.shape == want.controls.shape
     finally:
         link.close()
+
+
+def test_a_payload_message_reads_like_the_message_it_packs():
+    # what a link-fault filter reads of a sent message (time_usec, the type), and every field
+    rng = np.random.default_rng(4)
+    imu = _imu(rng, 2.0)
+    ref = codec.encode_hil_sensor(imu, 15)
+    ref.time_usec = 4242
+    got = hil_payloads.hil_sensor(4242, imu, 15)
+    assert got.get_type() == "HIL_SENSOR" and got.time_usec == 4242
+    for name in ref.fieldnames:
+        a, b = getattr(got, name), getattr(ref, name)
+        assert a == b or (a != a and b != b) or np.float32(b) == np.float32(a), name

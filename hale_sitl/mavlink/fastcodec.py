@@ -186,10 +186,18 @@ class PayloadMessage:
     with :func:`frame_v2`: the bytes of pymavlink's ``pack`` of the same fields.  MAVLink 1
     (``force_mavlink1``) builds the pymavlink message from the payload and packs that."""
 
-    __slots__ = ("payload", "_layout")
+    __slots__ = ("payload", "_layout", "_decoded")
 
     def __init__(self, layout: _Layout, payload: bytes) -> None:
-        self.payload, self._layout = payload, layout
+        self.payload, self._layout, self._decoded = payload, layout, None
+
+    def __getattr__(self, name):
+        # a field read (e.g. a link-fault filter's time_usec): from the pymavlink message of the payload
+        if name.startswith("__"):
+            raise AttributeError(name)
+        if self._decoded is None:
+            self._decoded = self.message()
+        return getattr(self._decoded, name)
 
     def pack(self, mav, force_mavlink1: bool = False) -> bytes:
         if force_mavlink1 or not _V2:
