@@ -186,10 +186,18 @@ class PayloadMessage:
     with :func:`frame_v2`: the bytes of pymavlink's ``pack`` of the same fields.  MAVLink 1
     (``force_mavlink1``) builds the pymavlink message from the payload and packs that."""
 
-    __slots__ = ("payload", "_layout")
+    __slots__ = ("payload", "_layout", "_decoded")
 
     def __init__(self, layout: _Layout, payload: bytes) -> None:
-        self.payload, self._layout = payload, layout
+        self.payload, self._layout, self._decoded = payload, layout, None
+
+    def __getattr__(self, name):
+        # a field read (e.g. a link-fault filter's time_usec): from the pymavlink message of the payload
+        if name.startswith("__"):
+            raise AttributeError(name)
+        if self._decoded is None:
+            self._decoded = self.message()
+        return getattr(self._decoded, name)
 
     def pack(self, mav, force_mavlink1: bool = False) -> bytes:
         if force_mavlink1 or not _V2:
@@ -353,3 +361,29 @@ def crc_extra(msg_id: int) -> int | None:
 
 
 __all__ += ["LightMessage", "crc_extra", "crc_x25", "decode_checked_light", "decode_frame_light"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Added for the plant's per-period messages (issue 9): a hot message given by its pymavlink
+# constructor's arguments, without the message object.  The functions above are unchanged.
+
+def fields_packer(cls):
+    """``pack(*args) -> PayloadMessage`` for a :data:`HOT_MESSAGES` type ``cls``, ``args`` what its
+    pymavlink constructor takes, in its order (arrays as sequences, char fields as bytes): the
+    payload its ``pack`` would frame, in wire order, without building the message."""
+    layout = _LAYOUTS[cls.id]
+    if layout.cls is not cls:
+        raise ValueError(f"{cls.__name__} is not one of the hot messages")
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    chars = {name for name, t in zip(cls.fieldnames, cls.fieldtypes) if t == "char"}
+    parts = []
+    for name in cls.ordered_fieldnames:
+        n = lengths[name]
+        parts.extend([f"a_{name}[{i}]" for i in range(n)] if n and name not in chars else [f"a_{name}"])
+    args = ", ".join(f"a_{name}" for name in cls.fieldnames)
+    ns = {"S": layout.struct.pack, "P": PayloadMessage, "L": layout}
+    exec(f"def pack({args}):\n    return P(L, S({', '.join(parts)}))\n", ns)  # noqa: S102 -- from the dialect
+    return ns["pack"]
+
+
+__all__ += ["fields_packer"]
