@@ -163,6 +163,13 @@ class Mavproxy:
         raise AssertionError(f"MAVProxy never printed {pattern!r}; last lines:\n" + "".join(self.seen[-40:]))
 
     def close(self) -> None:
+        """End of input ends MAVProxy (~0.4 s); it ignores SIGTERM and `exit` (SIGKILL after 10 s, as
+        end_process did on its own: 10 s of every MAVProxy test)."""
+        try:
+            self.proc.stdin.close()
+            self.proc.wait(timeout=5.0)
+        except (OSError, subprocess.TimeoutExpired):
+            pass
         end_process(self.proc)
 
 
