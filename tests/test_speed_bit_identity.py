@@ -1,6 +1,6 @@
 """Same seed, same truth log, before and after the speed work of issue 9: a flight flown by the
 code of the reference commit (main before the compiled periods, extracted with ``git archive`` and
-run in a subprocess, with its own numba cache) against the same flight flown by this tree's
+run in a subprocess) against the same flight flown by this tree's
 ``Plant.run`` (compiled periods and the current kernel).  An independent reference: the other
 code, not this code's own output.  Skipped where the repository history is not at hand."""
 
@@ -43,24 +43,40 @@ plant.close()
 """
 
 
-def _reference_tree(tmp_path) -> Path:
-    try:
-        data = subprocess.run(["git", "-C", str(ROOT), "archive", REFERENCE_COMMIT, "hale_sitl"],
-                              capture_output=True, check=True, timeout=60).stdout
-    except (OSError, subprocess.SubprocessError):
-        pytest.skip(f"reference commit {REFERENCE_COMMIT[:7]} not in this repository")
-    tree = tmp_path / "reference"
-    tree.mkdir()
-    with tarfile.open(fileobj=io.BytesIO(data)) as tar:
-        tar.extractall(tree, filter="data")
-    return tree
+REFERENCE_TREE = ROOT / "tests" / "__pycache__" / f"reference-{REFERENCE_COMMIT[:12]}"
+"""Where the reference commit's ``hale_sitl`` is extracted, once per working tree (``__pycache__``: git
+ignores it), and kept: numba's cache of the reference kernels lives next to their sources there, so only
+the first run in a tree compiles them (~20 s each for the flight's and the kernel test's), as for this
+tree's own kernels.  numba's cache checks the sources' time stamps and the code's hash; nothing writes
+into the extracted sources."""
+
+
+def _reference_tree() -> Path:
+    """The reference commit's ``hale_sitl`` (:data:`REFERENCE_TREE`), extracted on first use; under a lock
+    (both xdist workers may ask at once), complete once its marker file is there."""
+    import fcntl
+
+    done = REFERENCE_TREE / "extracted"
+    REFERENCE_TREE.mkdir(parents=True, exist_ok=True)
+    with open(REFERENCE_TREE.parent / f"{REFERENCE_TREE.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            try:
+                data = subprocess.run(["git", "-C", str(ROOT), "archive", REFERENCE_COMMIT, "hale_sitl"],
+                                      capture_output=True, check=True, timeout=60).stdout
+            except (OSError, subprocess.SubprocessError):
+                pytest.skip(f"reference commit {REFERENCE_COMMIT[:7]} not in this repository")
+            with tarfile.open(fileobj=io.BytesIO(data)) as tar:
+                tar.extractall(REFERENCE_TREE, filter="data")
+            done.write_text(REFERENCE_COMMIT + "\n")
+    return REFERENCE_TREE
 
 
 def test_truth_log_is_the_reference_commits_bit_for_bit(tmp_path):
-    tree = _reference_tree(tmp_path)
+    tree = _reference_tree()
     ref_dir = tmp_path / "ref_log"
     ref_dir.mkdir()
-    env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_CACHE_DIR=str(tmp_path / "numba_cache"))
+    env = dict(os.environ, PYTHONPATH=str(tree))
     subprocess.run([sys.executable, "-c", FLIGHT, str(ref_dir), str(AIRCRAFT)], env=env, check=True, timeout=900, cwd=tree)
     new_dir = tmp_path / "new_log"
     new_dir.mkdir()
@@ -84,29 +100,25 @@ def test_flight_uses_the_compiled_periods():
     assert plant.compiled_period and sum(len(r) for r in log) == 24
 
 
-def test_kernel_is_the_reference_commits_bit_for_bit():
+def test_kernel_is_the_reference_commits_bit_for_bit(monkeypatch):
     """rhs, auxiliary stage and RK4 steps of this tree's compiled kernel against main's at the
-    reference commit (its dynamics.py compiled here, without cache), on random states with uniform
-    and per-point wind: the same numbers to the bit."""
+    reference commit (its dynamics.py, from the extracted reference tree, compiled here by its own
+    ``compiled()``, cached next to it), on random states with uniform and per-point wind: the same
+    numbers to the bit."""
     import types
-
-    import numba
 
     from hale_sitl.model import dynamics
     from hale_sitl.model.model import FlexibleAircraft
 
-    try:
-        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{REFERENCE_COMMIT}:hale_sitl/model/dynamics.py"],
-                             capture_output=True, check=True, timeout=60, text=True).stdout
-    except (OSError, subprocess.SubprocessError):
-        pytest.skip(f"reference commit {REFERENCE_COMMIT[:7]} not in this repository")
+    path = _reference_tree() / "hale_sitl" / "model" / "dynamics.py"
     old = types.ModuleType("dynamics_reference")
-    exec(compile(src, "dynamics_reference.py", "exec"), old.__dict__)
-    ns, ko = dict(vars(old)), types.SimpleNamespace()
-    for name in old._KERNEL_FUNCTIONS:
-        f = getattr(old, name)
-        ns[name] = numba.njit(types.FunctionType(f.__code__, ns, name, f.__defaults__, f.__closure__))
-        setattr(ko, name, ns[name])
+    old.__file__ = str(path)
+    # compiled under its own file name, its module importable by name while the test runs: numba caches
+    # the functions next to it and finds their module again when it loads them (this tree's hale_sitl
+    # serves its imports, as before)
+    monkeypatch.setitem(sys.modules, old.__name__, old)
+    exec(compile(path.read_text(), str(path), "exec"), old.__dict__)
+    ko = old.compiled()
     kn = dynamics.compiled()
     fa = FlexibleAircraft.from_file()
     mt = fa.tensors
