@@ -7,6 +7,7 @@ code, not this code's own output.  Skipped where the repository history is not a
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -51,6 +52,13 @@ tree's own kernels.  numba's cache checks the sources' time stamps and the code'
 into the extracted sources."""
 
 
+IN_PROCESS = REFERENCE_TREE / "in_process" / "dynamics_reference.py"
+"""The reference dynamics.py again, for the kernel test's in-process module ``dynamics_reference``: a
+cache of its own (numba's cache entries name the module they were compiled in; a leaf function of the
+same signature compiled here would otherwise be loaded by the reference flight's subprocess, where no
+``dynamics_reference`` exists)."""
+
+
 def _reference_tree() -> Path:
     """The reference commit's ``hale_sitl`` (:data:`REFERENCE_TREE`), extracted on first use; under a lock
     (both xdist workers may ask at once), complete once its marker file is there."""
@@ -68,6 +76,8 @@ def _reference_tree() -> Path:
                 pytest.skip(f"reference commit {REFERENCE_COMMIT[:7]} not in this repository")
             with tarfile.open(fileobj=io.BytesIO(data)) as tar:
                 tar.extractall(REFERENCE_TREE, filter="data")
+            IN_PROCESS.parent.mkdir(exist_ok=True)
+            shutil.copy2(REFERENCE_TREE / "hale_sitl" / "model" / "dynamics.py", IN_PROCESS)
             done.write_text(REFERENCE_COMMIT + "\n")
     return REFERENCE_TREE
 
@@ -110,8 +120,9 @@ def test_kernel_is_the_reference_commits_bit_for_bit(monkeypatch):
     from hale_sitl.model import dynamics
     from hale_sitl.model.model import FlexibleAircraft
 
-    path = _reference_tree() / "hale_sitl" / "model" / "dynamics.py"
-    old = types.ModuleType("dynamics_reference")
+    _reference_tree()
+    path = IN_PROCESS
+    old = types.ModuleType(path.stem)
     old.__file__ = str(path)
     # compiled under its own file name, its module importable by name while the test runs: numba caches
     # the functions next to it and finds their module again when it loads them (this tree's hale_sitl
