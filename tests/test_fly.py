@@ -342,12 +342,12 @@ def test_mavproxy_three_waypoint_mission_is_flown_in_auto(gains, tmp_path):
         s.wait_for("Mission: 3 items")
         s.send("mode AUTO")
         s.wait_for("AUTO>")
-        # The flight ends 20 s of simulation time after the autopilot says the mission is complete (its
+        # The flight ends 10 s of simulation time after the autopilot says the mission is complete (its
         # STATUSTEXT "Mode RTL (mission complete)", at t ~ 156 s): WP3 counts as reached at its 200 m
-        # radius and the closest approach comes ~4 s later, as RTL turns; what follows the 20 s is RTL
-        # flight that nothing below checks (the 230 s duration flew ~55 s more of it).  A mission that is
-        # never completed still flies to 230 s and fails the checks as before.
-        d = s.finish_on("mission complete", then_s=20.0)
+        # radius and the closest approach comes ~4 s later, as RTL turns; what follows is RTL flight that
+        # nothing below checks (the 230 s duration flew ~65 s more of it).  A mission that is never
+        # completed still flies to 230 s and fails the checks as before.
+        d = s.finish_on("mission complete", then_s=10.0)
     except BaseException:
         s.close()
         raise

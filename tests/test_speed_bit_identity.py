@@ -59,9 +59,10 @@ same signature compiled here would otherwise be loaded by the reference flight's
 ``dynamics_reference`` exists)."""
 
 
-def _reference_tree() -> Path:
-    """The reference commit's ``hale_sitl`` (:data:`REFERENCE_TREE`), extracted on first use; under a lock
-    (both xdist workers may ask at once), complete once its marker file is there."""
+def reference_tree() -> Path | None:
+    """The reference commit's ``hale_sitl`` (:data:`REFERENCE_TREE`), extracted on first use (None where
+    the commit is not in this repository); under a lock (both xdist workers and the warm-up may ask at
+    once), complete once its marker file is there."""
     import fcntl
 
     done = REFERENCE_TREE / "extracted"
@@ -73,7 +74,7 @@ def _reference_tree() -> Path:
                 data = subprocess.run(["git", "-C", str(ROOT), "archive", REFERENCE_COMMIT, "hale_sitl"],
                                       capture_output=True, check=True, timeout=60).stdout
             except (OSError, subprocess.SubprocessError):
-                pytest.skip(f"reference commit {REFERENCE_COMMIT[:7]} not in this repository")
+                return None
             with tarfile.open(fileobj=io.BytesIO(data)) as tar:
                 tar.extractall(REFERENCE_TREE, filter="data")
             IN_PROCESS.parent.mkdir(exist_ok=True)
@@ -82,12 +83,50 @@ def _reference_tree() -> Path:
     return REFERENCE_TREE
 
 
+def _reference_tree() -> Path:
+    tree = reference_tree()
+    if tree is None:
+        pytest.skip(f"reference commit {REFERENCE_COMMIT[:7]} not in this repository")
+    return tree
+
+
+def fly_reference(tree: Path, log_dir: Path) -> None:
+    """:data:`FLIGHT`, flown by the reference tree's code, logged into ``log_dir``."""
+    log_dir.mkdir()
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    subprocess.run([sys.executable, "-c", FLIGHT, str(log_dir), str(AIRCRAFT)], env=env, check=True, timeout=900,
+                   cwd=tree)
+
+
+def reference_dynamics():
+    """The reference dynamics.py (:data:`IN_PROCESS`) as the module ``dynamics_reference``, compiled under
+    its own file name: numba caches its functions next to it.  Its module must be importable by name
+    (``sys.modules``) from its first call on: numba finds it again when it loads them.  This tree's
+    hale_sitl serves its imports, as before."""
+    import types
+
+    old = types.ModuleType(IN_PROCESS.stem)
+    old.__file__ = str(IN_PROCESS)
+    exec(compile(IN_PROCESS.read_text(), str(IN_PROCESS), "exec"), old.__dict__)
+    return old
+
+
+def kernel_cases(plant, count: int):
+    """``(x, u, env)`` of the kernel test: random states and inputs about the plant's trim, with uniform
+    and per-point wind in turn."""
+    rng = np.random.default_rng(9)
+    n_strips = plant.fa.tensors.n_strips
+    for i in range(count):
+        x = plant.x + rng.normal(size=plant.x.size) * np.abs(plant.x + 0.1) * 0.05
+        u = plant.actuators.u * (1 + 0.1 * rng.normal(size=7))
+        env = plant.env if i % 2 else np.concatenate((plant.env, rng.normal(size=3 * n_strips)))
+        yield x, u, env
+
+
 def test_truth_log_is_the_reference_commits_bit_for_bit(tmp_path):
     tree = _reference_tree()
     ref_dir = tmp_path / "ref_log"
-    ref_dir.mkdir()
-    env = dict(os.environ, PYTHONPATH=str(tree))
-    subprocess.run([sys.executable, "-c", FLIGHT, str(ref_dir), str(AIRCRAFT)], env=env, check=True, timeout=900, cwd=tree)
+    fly_reference(tree, ref_dir)
     new_dir = tmp_path / "new_log"
     new_dir.mkdir()
     subprocess.run([sys.executable, "-c", FLIGHT, str(new_dir), str(AIRCRAFT)], check=True, timeout=900, cwd=ROOT)
@@ -112,33 +151,21 @@ def test_flight_uses_the_compiled_periods():
 
 def test_kernel_is_the_reference_commits_bit_for_bit(monkeypatch):
     """rhs, auxiliary stage and RK4 steps of this tree's compiled kernel against main's at the
-    reference commit (its dynamics.py, from the extracted reference tree, compiled here by its own
-    ``compiled()``, cached next to it), on random states with uniform and per-point wind: the same
-    numbers to the bit."""
-    import types
-
+    reference commit (its dynamics.py, compiled here by its own ``compiled()``, cached next to the
+    extracted reference tree), on random states with uniform and per-point wind: the same numbers to
+    the bit."""
     from hale_sitl.model import dynamics
     from hale_sitl.model.model import FlexibleAircraft
 
     _reference_tree()
-    path = IN_PROCESS
-    old = types.ModuleType(path.stem)
-    old.__file__ = str(path)
-    # compiled under its own file name, its module importable by name while the test runs: numba caches
-    # the functions next to it and finds their module again when it loads them (this tree's hale_sitl
-    # serves its imports, as before)
+    old = reference_dynamics()
     monkeypatch.setitem(sys.modules, old.__name__, old)
-    exec(compile(path.read_text(), str(path), "exec"), old.__dict__)
     ko = old.compiled()
     kn = dynamics.compiled()
     fa = FlexibleAircraft.from_file()
     mt = fa.tensors
     plant = make_plant(PlantConfig(), fa=fa)
-    rng = np.random.default_rng(9)
-    for i in range(300):
-        x = plant.x + rng.normal(size=plant.x.size) * np.abs(plant.x + 0.1) * 0.05
-        u = plant.actuators.u * (1 + 0.1 * rng.normal(size=7))
-        env = plant.env if i % 2 else np.concatenate((plant.env, rng.normal(size=3 * mt.n_strips)))
+    for x, u, env in kernel_cases(plant, 300):
         assert kn.rhs(0.0, x, u, env, mt).tobytes() == ko.rhs(0.0, x, u, env, mt).tobytes()
         for a, b in zip(kn.auxiliary(0.0, x, u, env, mt), ko.auxiliary(0.0, x, u, env, mt)):
             assert a.tobytes() == b.tobytes()

@@ -56,9 +56,49 @@ def warm_analyses(report) -> None:
     report(f"  analyses (flutter, rhs): {time.monotonic() - t:.1f} s")
 
 
-PARTS = {"plant": warm_plant, "analyses": warm_analyses}
+def warm_reference(report) -> None:
+    """The reference commit's kernels of tests/test_speed_bit_identity.py (cached next to its extracted
+    tree): its flight's, in a subprocess of that tree, and the kernel test's in-process module, called
+    with the test's argument types.  ~45 s of one core on a clean clone; after the analyses, in their
+    process, it fills the second core while the plant's chain compiles on the first."""
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    from tests import test_speed_bit_identity as bit
+
+    from hale_sitl.runtime.plant import PlantConfig, make_plant
+
+    t = time.monotonic()
+    tree = bit.reference_tree()
+    if tree is None:
+        report("  reference kernels: no reference commit here")
+        return
+    with tempfile.TemporaryDirectory(prefix="hale-sitl-warm-reference-") as folder:
+        bit.fly_reference(tree, Path(folder) / "log")
+    old = bit.reference_dynamics()
+    sys.modules[old.__name__] = old
+    ko = old.compiled()
+    plant = make_plant(PlantConfig())
+    mt = plant.fa.tensors
+    for x, u, env in bit.kernel_cases(plant, 2):
+        ko.rhs(0.0, x, u, env, mt)
+        ko.auxiliary(0.0, x, u, env, mt)
+        ko.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2)
+    plant.close()
+    report(f"  reference kernels: {time.monotonic() - t:.1f} s")
+
+
+def warm_analyses_then_reference(report) -> None:
+    warm_analyses(report)
+    warm_reference(report)
+
+
+PARTS = {"plant": warm_plant, "analyses": warm_analyses_then_reference}
 """Two chains of kernels, compiled in two processes at once (the plant's is the longer: ~75 s of one core
-on a clean clone here, the analyses' ~30 s); the kernel functions both call are compiled by both."""
+on a clean clone here, the analyses' ~30 s, followed by the reference commit's ~45 s); the kernel
+functions both call are compiled by both."""
 
 
 def main(argv) -> int:
