@@ -159,18 +159,14 @@ LONGEST_FIRST = (
     "group:replay_library",  # the bundled scenario library, short versions: ~75 s
     "test_fly.py::test_mavproxy_names_the_mode",
     "test_fly.py::test_mavproxy_three_waypoint_mission",
-    "test_speed_bit_identity.py::test_truth_log_is_the_reference",
     "test_fly.py::test_mavsdk_sees_home",
     "test_fly.py::test_paper_sideslip_recovers_on_sensors_alone",
     "group:hil_loop_flight",
     "test_replay.py::test_a_mission_is_uploaded",
     "test_campaign.py::test_resume_after_a_killed_campaign",
     "group:speed_equivalence_recorded",
-    "test_speed_bit_identity.py::test_kernel_is_the_reference",
     "test_fly.py::",
     "test_estimation.py::test_estimated_flight",
-    "test_signing.py::test_mavproxy",
-    "test_mavlink_mavproxy.py::",
     "test_flutter.py::test_critical_real_part",
     "test_flutter.py::test_restrained_uniform_wing",
     "test_batch_loop.py::test_batch_with_nothing",
@@ -182,7 +178,9 @@ workers first, longest first (wall times of a suite run on the shared 2-core mac
 processing time first is what keeps both workers busy to the end; run last, one long flight kept one
 worker busy while the other had nothing left.  Everything else follows in the files' order.  Only the
 order changes, and only under xdist (the workers collect; xdist's reordering by group size is turned
-off in pytest_configure, below)."""
+off in pytest_configure, below).  No longer here, now a few seconds each: the reference commit's tests
+of test_speed_bit_identity.py (their kernels compiled in the warm-up) and the MAVProxy parameter tests
+(MAVProxy ended by closing its input, not 10 s later by SIGKILL)."""
 
 
 def _rank(item):
