@@ -417,9 +417,11 @@ def test_mavsdk_sees_home_in_air_arms_and_flies_goto(gains, tmp_path):
     drone = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
     assert drone.add_any_connection(f"udpin://127.0.0.1:{port}") == mavsdk.ConnectionResult.SUCCESS
     fly_proc = subprocess.Popen(
-        [sys.executable, "-m", "hale_sitl.cli", "fly", "--speed-factor", "6", "--gains", str(gains), "--log-dir",
+        [sys.executable, "-m", "hale_sitl.cli", "fly", "--speed-factor", "8", "--gains", str(gains), "--log-dir",
          str(log_dir), "--duration", "150", "--gcs", f"udpout:127.0.0.1:{port}", "--no-noise"],
         stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # 8x real time, as the MAVProxy flights (was 6x: MAVSDK's requests all come within the first ~2 s of
+    # simulation time either way; a quiet machine flies ~7-8x, a loaded one is slower than both)
     target = None
     try:
         system = drone.first_autopilot(120.0)
