@@ -1,12 +1,13 @@
 """Same seed, same truth log, before and after the speed work of issue 9: a flight flown by the
 code of the reference commit (main before the compiled periods, extracted with ``git archive`` and
-run in a subprocess, with its own numba cache) against the same flight flown by this tree's
+run in a subprocess) against the same flight flown by this tree's
 ``Plant.run`` (compiled periods and the current kernel).  An independent reference: the other
 code, not this code's own output.  Skipped where the repository history is not at hand."""
 
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -43,25 +44,89 @@ plant.close()
 """
 
 
-def _reference_tree(tmp_path) -> Path:
-    try:
-        data = subprocess.run(["git", "-C", str(ROOT), "archive", REFERENCE_COMMIT, "hale_sitl"],
-                              capture_output=True, check=True, timeout=60).stdout
-    except (OSError, subprocess.SubprocessError):
+REFERENCE_TREE = ROOT / "tests" / "__pycache__" / f"reference-{REFERENCE_COMMIT[:12]}"
+"""Where the reference commit's ``hale_sitl`` is extracted, once per working tree (``__pycache__``: git
+ignores it), and kept: numba's cache of the reference kernels lives next to their sources there, so only
+the first run in a tree compiles them (~20 s each for the flight's and the kernel test's), as for this
+tree's own kernels.  numba's cache checks the sources' time stamps and the code's hash; nothing writes
+into the extracted sources."""
+
+
+IN_PROCESS = REFERENCE_TREE / "in_process" / "dynamics_reference.py"
+"""The reference dynamics.py again, for the kernel test's in-process module ``dynamics_reference``: a
+cache of its own (numba's cache entries name the module they were compiled in; a leaf function of the
+same signature compiled here would otherwise be loaded by the reference flight's subprocess, where no
+``dynamics_reference`` exists)."""
+
+
+def reference_tree() -> Path | None:
+    """The reference commit's ``hale_sitl`` (:data:`REFERENCE_TREE`), extracted on first use (None where
+    the commit is not in this repository); under a lock (both xdist workers and the warm-up may ask at
+    once), complete once its marker file is there."""
+    import fcntl
+
+    done = REFERENCE_TREE / "extracted"
+    REFERENCE_TREE.mkdir(parents=True, exist_ok=True)
+    with open(REFERENCE_TREE.parent / f"{REFERENCE_TREE.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            try:
+                data = subprocess.run(["git", "-C", str(ROOT), "archive", REFERENCE_COMMIT, "hale_sitl"],
+                                      capture_output=True, check=True, timeout=60).stdout
+            except (OSError, subprocess.SubprocessError):
+                return None
+            with tarfile.open(fileobj=io.BytesIO(data)) as tar:
+                tar.extractall(REFERENCE_TREE, filter="data")
+            IN_PROCESS.parent.mkdir(exist_ok=True)
+            shutil.copy2(REFERENCE_TREE / "hale_sitl" / "model" / "dynamics.py", IN_PROCESS)
+            done.write_text(REFERENCE_COMMIT + "\n")
+    return REFERENCE_TREE
+
+
+def _reference_tree() -> Path:
+    tree = reference_tree()
+    if tree is None:
         pytest.skip(f"reference commit {REFERENCE_COMMIT[:7]} not in this repository")
-    tree = tmp_path / "reference"
-    tree.mkdir()
-    with tarfile.open(fileobj=io.BytesIO(data)) as tar:
-        tar.extractall(tree, filter="data")
     return tree
 
 
+def fly_reference(tree: Path, log_dir: Path) -> None:
+    """:data:`FLIGHT`, flown by the reference tree's code, logged into ``log_dir``."""
+    log_dir.mkdir()
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    subprocess.run([sys.executable, "-c", FLIGHT, str(log_dir), str(AIRCRAFT)], env=env, check=True, timeout=900,
+                   cwd=tree)
+
+
+def reference_dynamics():
+    """The reference dynamics.py (:data:`IN_PROCESS`) as the module ``dynamics_reference``, compiled under
+    its own file name: numba caches its functions next to it.  Its module must be importable by name
+    (``sys.modules``) from its first call on: numba finds it again when it loads them.  This tree's
+    hale_sitl serves its imports, as before."""
+    import types
+
+    old = types.ModuleType(IN_PROCESS.stem)
+    old.__file__ = str(IN_PROCESS)
+    exec(compile(IN_PROCESS.read_text(), str(IN_PROCESS), "exec"), old.__dict__)
+    return old
+
+
+def kernel_cases(plant, count: int):
+    """``(x, u, env)`` of the kernel test: random states and inputs about the plant's trim, with uniform
+    and per-point wind in turn."""
+    rng = np.random.default_rng(9)
+    n_strips = plant.fa.tensors.n_strips
+    for i in range(count):
+        x = plant.x + rng.normal(size=plant.x.size) * np.abs(plant.x + 0.1) * 0.05
+        u = plant.actuators.u * (1 + 0.1 * rng.normal(size=7))
+        env = plant.env if i % 2 else np.concatenate((plant.env, rng.normal(size=3 * n_strips)))
+        yield x, u, env
+
+
 def test_truth_log_is_the_reference_commits_bit_for_bit(tmp_path):
-    tree = _reference_tree(tmp_path)
+    tree = _reference_tree()
     ref_dir = tmp_path / "ref_log"
-    ref_dir.mkdir()
-    env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_CACHE_DIR=str(tmp_path / "numba_cache"))
-    subprocess.run([sys.executable, "-c", FLIGHT, str(ref_dir), str(AIRCRAFT)], env=env, check=True, timeout=900, cwd=tree)
+    fly_reference(tree, ref_dir)
     new_dir = tmp_path / "new_log"
     new_dir.mkdir()
     subprocess.run([sys.executable, "-c", FLIGHT, str(new_dir), str(AIRCRAFT)], check=True, timeout=900, cwd=ROOT)
@@ -84,38 +149,23 @@ def test_flight_uses_the_compiled_periods():
     assert plant.compiled_period and sum(len(r) for r in log) == 24
 
 
-def test_kernel_is_the_reference_commits_bit_for_bit():
+def test_kernel_is_the_reference_commits_bit_for_bit(monkeypatch):
     """rhs, auxiliary stage and RK4 steps of this tree's compiled kernel against main's at the
-    reference commit (its dynamics.py compiled here, without cache), on random states with uniform
-    and per-point wind: the same numbers to the bit."""
-    import types
-
-    import numba
-
+    reference commit (its dynamics.py, compiled here by its own ``compiled()``, cached next to the
+    extracted reference tree), on random states with uniform and per-point wind: the same numbers to
+    the bit."""
     from hale_sitl.model import dynamics
     from hale_sitl.model.model import FlexibleAircraft
 
-    try:
-        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{REFERENCE_COMMIT}:hale_sitl/model/dynamics.py"],
-                             capture_output=True, check=True, timeout=60, text=True).stdout
-    except (OSError, subprocess.SubprocessError):
-        pytest.skip(f"reference commit {REFERENCE_COMMIT[:7]} not in this repository")
-    old = types.ModuleType("dynamics_reference")
-    exec(compile(src, "dynamics_reference.py", "exec"), old.__dict__)
-    ns, ko = dict(vars(old)), types.SimpleNamespace()
-    for name in old._KERNEL_FUNCTIONS:
-        f = getattr(old, name)
-        ns[name] = numba.njit(types.FunctionType(f.__code__, ns, name, f.__defaults__, f.__closure__))
-        setattr(ko, name, ns[name])
+    _reference_tree()
+    old = reference_dynamics()
+    monkeypatch.setitem(sys.modules, old.__name__, old)
+    ko = old.compiled()
     kn = dynamics.compiled()
     fa = FlexibleAircraft.from_file()
     mt = fa.tensors
     plant = make_plant(PlantConfig(), fa=fa)
-    rng = np.random.default_rng(9)
-    for i in range(300):
-        x = plant.x + rng.normal(size=plant.x.size) * np.abs(plant.x + 0.1) * 0.05
-        u = plant.actuators.u * (1 + 0.1 * rng.normal(size=7))
-        env = plant.env if i % 2 else np.concatenate((plant.env, rng.normal(size=3 * mt.n_strips)))
+    for x, u, env in kernel_cases(plant, 300):
         assert kn.rhs(0.0, x, u, env, mt).tobytes() == ko.rhs(0.0, x, u, env, mt).tobytes()
         for a, b in zip(kn.auxiliary(0.0, x, u, env, mt), ko.auxiliary(0.0, x, u, env, mt)):
             assert a.tobytes() == b.tobytes()
