@@ -94,6 +94,11 @@ def _is_wingsens(frame: bytes) -> bool:
         frame[20:30].rstrip(b"\x00") == b"WINGSENS"
 
 
+def _first_answers(answers: list) -> list:
+    """The first of the answers with the same time_usec (the answers of a lockstep flight are in time order)."""
+    return [a for k, a in enumerate(answers) if k == 0 or a[0] != answers[k - 1][0]]
+
+
 def _controls(frames: list[bytes]) -> list:
     parser = FrameParser(LinkCounters())
     msgs = [m for f in frames for m, _ in parser.feed(f)]
@@ -175,6 +180,10 @@ def test_the_replay_is_the_flight(recorded, gains, tmp_path):
         d = tmp_path / feedback
         d.mkdir()
         replayed = _controls(bench.replay_autopilot("autopilot", periods, gains, feedback, d))
+        # each period's first answer: on a loaded machine the live autopilot may also have held the trim
+        # (its 0.5 s wall-clock sensor-loss failsafe, stamped with the last period's time) or answered a
+        # period the plant sent again; neither is the step's answer, and a replay has no wall clock
+        live, replayed = _first_answers(live), _first_answers(replayed)
         assert replayed == live[:len(replayed)] and len(replayed) >= len(live) - 2
 
 

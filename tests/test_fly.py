@@ -150,12 +150,19 @@ def test_paper_sideslip_recovers_on_sensors_alone(gains, tmp_path):
     tip0 = a["tip_deflection_m"][0, 0]
     assert np.max(np.abs(a["tip_deflection_m"][late] - tip0)) < 0.05
     seen = Counter()
+    stamps = {"HIL_SENSOR": [], "DEBUG_FLOAT_ARRAY:WINGSENS": []}
     log = mavutil.mavlink_connection(str(tmp_path / "plant-hil.tlog"))
     while (msg := log.recv_match()) is not None:
         kind = msg.get_type()
-        seen[kind + (":" + msg.name if kind == "DEBUG_FLOAT_ARRAY" else "")] += 1
+        kind += ":" + msg.name if kind == "DEBUG_FLOAT_ARRAY" else ""
+        seen[kind] += 1
+        if kind in stamps:
+            stamps[kind].append(msg.time_usec)
     assert seen["HIL_STATE_QUATERNION"] == 0 and seen["DEBUG_FLOAT_ARRAY:ELASTIC"] == 0, seen
-    assert seen["DEBUG_FLOAT_ARRAY:WINGSENS"] == seen["HIL_SENSOR"] > 9000
+    # one WINGSENS with every period's HIL_SENSOR; a lockstep re-send of a period (a loaded machine,
+    # the autopilot late by the plant's re-send timeout) repeats HIL_GPS and HIL_SENSOR only
+    wing, sensor = stamps["DEBUG_FLOAT_ARRAY:WINGSENS"], stamps["HIL_SENSOR"]
+    assert len(wing) == len(set(wing)) == len(set(sensor)) > 9000 and set(wing) == set(sensor), seen
     # the autopilot logged its estimate and the innovations of every sensor
     from autopilot.log import read_autopilot_log
 
