@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import common as M
 from hale_sitl import STANDARD_GRAVITY
 from hale_sitl.mavlink import codec, elastic, wingsens
 from hale_sitl.mavlink.framing import FrameParser, LinkCounters
-from hale_sitl.mavlink.records import record_maker
+from hale_sitl.sensors.samples import record_maker
 from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth
 
 from .test_fastcodec import _pair, _random_args
@@ -221,3 +221,10 @@ def test_record_maker_is_the_dataclass_constructor():
         a.lat_deg = 0.0
     with pytest.raises(TypeError):
         make(*args[:-1])
+    import dataclasses
+
+    names = [f.name for f in dataclasses.fields(StateTruth)]
+    c = make(**dict(zip(names, args)))  # by name, as the plant builds its records
+    assert repr(c) == repr(b)
+    with pytest.raises(TypeError):
+        make(**dict(zip(names[:-1], args)))

@@ -18,10 +18,9 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from hale_sitl import STANDARD_GRAVITY
-from hale_sitl.sensors.samples import GpsSample, ImuSample, StateTruth
+from hale_sitl.sensors.samples import GpsSample, ImuSample, StateTruth, record_maker
 
 from . import channels
-from .records import record_maker
 
 G0_M_S2 = STANDARD_GRAVITY
 """Standard gravity: 1 mG = G0 / 1000 [m/s^2]."""

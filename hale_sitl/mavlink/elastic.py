@@ -20,10 +20,9 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from hale_sitl.sensors.samples import ElasticSample
+from hale_sitl.sensors.samples import ElasticSample, record_maker
 
 from .codec import time_usec
-from .records import record_maker
 
 ELASTIC_NAME = "ELASTIC"
 FLOATS_PER_MESSAGE = 58

@@ -70,7 +70,7 @@ from hale_sitl.environment.atmosphere import STANDARD_GRAVITY, Air, IsaTable, en
 from hale_sitl.sensors.geodesy import GeodeticOrigin
 from hale_sitl.sensors.airdata import RHO0_KG_M3
 from hale_sitl.sensors.models import SensorConfig, SensorSuite, quaternion_from_euler
-from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth
+from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth, record_maker
 
 from . import period as _period
 from .actuators import ActuatorModel
@@ -87,15 +87,6 @@ PERTURBABLE = ("u", "v", "w", "p", "q", "r")
 COMPILED_CHUNK = 250
 """Periods per compiled call of :meth:`Plant.run` (one second at 250 Hz)."""
 TIP_NAMES = ("tip_deflection_r_m", "tip_deflection_l_m", "tip_twist_r_rad", "tip_twist_l_rad")
-
-
-def _record(cls, fields: dict):
-    """A frozen dataclass record from all its fields by name (``fields`` must hold every one),
-    without the dataclass ``__init__``, which sets each through ``object.__setattr__``
-    (:meth:`Plant.step`'s compiled path builds ~40 fields a period): the same record."""
-    out = object.__new__(cls)
-    out.__dict__.update(fields)
-    return out
 
 
 class DivergenceError(RuntimeError):
@@ -240,6 +231,11 @@ class Auxiliary:
     air: Air
     tips: dict
     """Tip deflections and twists (``fa.tip_values`` names)."""
+
+
+# the records Plant.step's compiled path builds every period (~40 fields), without the dataclasses' __init__
+_AUXILIARY, _IMU = record_maker(Auxiliary), record_maker(ImuSample)
+_TRUTH, _ELASTIC = record_maker(StateTruth), record_maker(ElasticSample)
 
 
 @dataclass
@@ -663,8 +659,8 @@ class Plant:
         self.env = self._aux_env = env_n
         self._aux_u, self._aux_xb = u.copy(), x.tobytes()
         self._wind_origin = self.wind_ned
-        self.aux = _record(Auxiliary, dict(time_s=t, x=x, V=V, x_dot=xdot, V_dot=Vd, C_ned_to_b=C, air_b_m_s=air_b,
-                                           wind_ned_m_s=self._wind_origin, air=air, tips=dict(zip(TIP_NAMES, tips))))
+        self.aux = _AUXILIARY(time_s=t, x=x, V=V, x_dot=xdot, V_dot=Vd, C_ned_to_b=C, air_b_m_s=air_b,
+                               wind_ned_m_s=self._wind_origin, air=air, tips=dict(zip(TIP_NAMES, tips)))
         # the PlantOutput of _measure, from the kernel's row and auxiliary record
         v, w = V[sl_v], V[sl_w]
         a = air_b
@@ -686,11 +682,11 @@ class Plant:
         diff = (q_dyn + dz._bias0 + dz._block_scalars[rows[period.I_DIFF]] * dz._sigma0 if dz.enabled
                 else float(q_dyn))
         p_abs = float(row[period.S_BARO])
-        imu = _record(ImuSample, dict(time_s=t, accel_b_m_s2=row[period.S_ACCEL:period.S_ACCEL + 3],
+        imu = _IMU(time_s=t, accel_b_m_s2=row[period.S_ACCEL:period.S_ACCEL + 3],
                                       gyro_b_rad_s=row[period.S_GYRO:period.S_GYRO + 3],
                                       mag_b_gauss=noisy(period.I_MAG, C @ s.m_ned), abs_pressure_pa=p_abs,
                                       diff_pressure_pa=diff, pressure_alt_m=s.isa.pressure_altitude(p_abs),
-                                      temperature_c=float(row[period.S_TEMP])))
+                                      temperature_c=float(row[period.S_TEMP]))
         vel_ned = C.T @ v
         gps = None
         if self.step_index % self.gps_every == 0:
@@ -712,11 +708,11 @@ class Plant:
             R = np.asarray(x_r[sl_R], float)
             eul = np.asarray(x_r[sl_theta], float)
             lat, lon, talt = origin.to_geodetic(*R)
-            return _record(StateTruth, dict(
+            return _TRUTH(
                 time_s=t, lat_deg=lat, lon_deg=lon, alt_m=talt, vel_ned_m_s=vel_ned,
                 quat_wxyz=quaternion_from_euler(*eul), omega_b_rad_s=np.array(V_r[sl_w], copy=True), accel_b_m_s2=f_r,
                 airspeed_true_m_s=tas, airspeed_indicated_m_s=tas * math.sqrt(air.density_kg_m3 / RHO0_KG_M3),
-                euler_rad=np.array(eul, copy=True)))
+                euler_rad=np.array(eul, copy=True))
 
         def elastic_record():
             v_r, w_r = V_r[sl_v], V_r[sl_w]
@@ -728,10 +724,10 @@ class Plant:
                              s._tip_specific_force_z(None, "l", q_l, Vc[sl_s_l], Vd_r[sl_s_l], motion),
                              s.EI_root * float(s.U2_root @ q_r), s.EI_root * float(s.U2_root @ q_l)])
             meas = noisy(period.I_WING, true, wing_draw).tolist()
-            return _record(ElasticSample, dict(
+            return _ELASTIC(
                 time_s=t, q_r=q_r, q_l=q_l, xi_r=xc[sl_xi_r], xi_l=xc[sl_xi_l], s_r=Vc[sl_s_r], s_l=Vc[sl_s_l],
                 eta_r=Vc[sl_eta_r], eta_l=Vc[sl_eta_l], **aux_tips, tip_accel_z_r_m_s2=meas[0],
-                tip_accel_z_l_m_s2=meas[1], root_bending_moment_r_nm=meas[2], root_bending_moment_l_nm=meas[3]))
+                tip_accel_z_l_m_s2=meas[1], root_bending_moment_r_nm=meas[2], root_bending_moment_l_nm=meas[3])
 
         fields = dict(time_s=t, step=self.step_index, imu=imu, gps=gps, controls=act.command.copy(),
                       wing=row[period.S_WING:])

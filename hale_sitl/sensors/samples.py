@@ -8,6 +8,7 @@ and nothing else does.  Frames: ``_b`` body (x forward, y right, z down),
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -112,3 +113,25 @@ class ActuatorCommand:
     controls: np.ndarray
     lockstep: bool = False
     source: str = "HIL_ACTUATOR_CONTROLS"
+
+
+def record_maker(cls):
+    """``make(...)`` -> a ``cls`` instance with every field given (positionally in ``cls``'s field
+    order, or by name), as ``cls(...)`` would build it, without the dataclass ``__init__``: a frozen
+    dataclass's ``__init__`` sets each field through ``object.__setattr__`` (~0.1 us a field), and
+    both ends of the HIL link build several 10-17 field records every sensor period.  The maker fills
+    the instance's ``__dict__`` in one step, so the record is equal (``==``, ``repr``, pickling and
+    attribute reads are the dataclass's own).  ``cls``: a dataclass without ``__post_init__`` nor
+    ``__slots__``; every field is required (defaults are not filled in)."""
+    if not dataclasses.is_dataclass(cls) or hasattr(cls, "__post_init__") or hasattr(cls, "__slots__"):
+        raise TypeError(f"{cls.__name__}: a dataclass without __post_init__ nor __slots__ is needed")
+    names = [f.name for f in dataclasses.fields(cls) if f.init]
+    if len(names) != len(dataclasses.fields(cls)):
+        raise TypeError(f"{cls.__name__} has fields outside __init__")
+    body = ", ".join(f"{n!r}: {n}" for n in names)
+    ns = {"_new_": object.__new__, "_cls_": cls}
+    exec(f"def make({', '.join(names)}):\n    o = _new_(_cls_)\n    o.__dict__.update({{{body}}})\n"
+         "    return o\n", ns)  # noqa: S102
+    make = ns["make"]
+    make.__doc__ = f"{cls.__name__}({', '.join(names)}) without the dataclass __init__."
+    return make
