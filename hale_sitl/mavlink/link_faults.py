@@ -16,10 +16,18 @@ deterministic, bit for bit:
 * **Loss.**  Each packet is lost with probability ``loss_fraction``, each
   direction on its own generator (``default_rng([seed, 0x11F7, direction])``,
   two draws per packet: loss, jitter).  The draws belong to the period, not
-  to the message: an answer received twice in a period (the autopilot
-  answering a period the plant sent again after a lockstep timeout, which
-  depends on the machine's load) shares the first one's fate and leaves
-  the later periods' draws where they were.
+  to the message: two answers read in one period (two sensor packets
+  delivered together after jitter) share one fate.
+* **Stale answers.**  A lockstep HIL_ACTUATOR_CONTROLS stamped no newer than
+  one already read is dropped before any draw and counted (``up_stale``):
+  the autopilot's second answer to a period the plant sent again after a
+  lockstep timeout, or its failsafe trim stamped with the last frame it had
+  (sent after 0.5 s wall without HIL_SENSOR).  Both come from wall-clock
+  waits and are read in whichever period the machine's load puts them: had
+  they drawn a fate or become the command, the losses of every later
+  period and the flight would depend on that load.  (The plain lockstep
+  link skips them the same way: ``HilLink`` answers a period only with a
+  command stamped for it or later, ``stats.stale_actuators``.)
 * **Latency and jitter.**  A packet sent at t arrives at
   t + ``latency_s`` + U(0, ``jitter_s``), rounded up to the next sensor
   period (the loop's resolution), never before the packet sent ahead of it
@@ -97,6 +105,8 @@ class LinkFaultCounters:
     down_lost: int = 0
     up_received: int = 0
     up_lost: int = 0
+    up_stale: int = 0
+    """Lockstep answers stamped no newer than one already read (duplicates, failsafe trims): dropped."""
     outage_dropped: int = 0
     answers_synthesized: int = 0
     delay_periods_max: int = 0
@@ -134,6 +144,7 @@ class FaultyTransport:
         self._last_deliver = [0, 0]
         self._drawn = [None, None]  # per direction: (period [us], its decision) of the latest draw
         self._awaiting: set = set()
+        self._newest_answer_us = -1  # the newest lockstep answer's stamp read so far
         self._now_us = 0
         self._answer_due = False
         self._src = (1, 1)
@@ -219,9 +230,14 @@ class FaultyTransport:
         if kind in ACTUATOR_TYPES:
             self._src = (msg.get_srcSystem(), msg.get_srcComponent())
             self._header = msg._header
-            if kind == "HIL_ACTUATOR_CONTROLS" and int(msg.flags) & channels.LOCKSTEP_FLAG:
-                self._awaiting.discard(int(msg.time_usec))
             self.counters_faults.up_received += 1
+            if kind == "HIL_ACTUATOR_CONTROLS" and int(msg.flags) & channels.LOCKSTEP_FLAG:
+                t_us = int(msg.time_usec)
+                self._awaiting.discard(t_us)  # (first: a stale stamp still answers a sensor re-delivered)
+                if t_us <= self._newest_answer_us:
+                    self.counters_faults.up_stale += 1  # a duplicate or a failsafe trim: see the module doc
+                    return
+                self._newest_answer_us = t_us
             deliver = self._decide(1, now_us)
             if deliver is None:
                 if not self.faults.in_outage(now_us * 1e-6):
