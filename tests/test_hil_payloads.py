@@ -1,7 +1,10 @@
 """The plant's per-period HIL messages packed straight from the records (hale_sitl/mavlink/hil_payloads.py)
 against the reference encoders (codec / elastic / wingsens, pymavlink message objects) and pymavlink's own
 ``pack``: the same bytes over random values (NaN, inf, out of range included), MAVLink 2, with and
-without signing; and HilLink's datagrams and tlog against the reference encoders' frames."""
+without signing; and HilLink's datagrams and tlog against the reference encoders' frames.  Both share
+the field conversions (codec.*_fields, elastic.elastic_fields, wingsens.wingsens_fields): those are
+checked against the encoders of the reference commit (the conversions as they were written before,
+run from that commit's code) and by independent arithmetic in tests/test_mavlink_codec.py."""
 
 from __future__ import annotations
 
@@ -227,3 +230,76 @@ def test_a_payload_message_reads_like_the_message_it_packs():
     for name in ref.fieldnames:
         a, b = getattr(got, name), getattr(ref, name)
         assert a == b or (a != a and b != b) or np.float32(b) == np.float32(a), name
+
+
+REFERENCE_ENCODERS = """
+import pickle, sys
+import numpy as np
+from pymavlink.dialects.v20 import common as M
+from hale_sitl.mavlink import codec, elastic, wingsens
+from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth
+cases = pickle.load(open(sys.argv[1], "rb"))
+mav = M.MAVLink(None, srcSystem=7, srcComponent=3)
+out = []
+for c in cases:
+    msgs = []
+    imu = ImuSample(**c["imu"])
+    sensor = codec.encode_hil_sensor(imu, c["fields"])
+    sensor.time_usec = codec.time_usec(c["t"])
+    msgs += [sensor, codec.encode_highres_imu(imu, c["fields"] & 0xFFFF), codec.encode_hil_gps(GpsSample(**c["gps"])),
+             codec.encode_hil_state_quaternion(StateTruth(**c["truth"])), *elastic.encode_elastic(ElasticSample(**c["elastic"]))]
+    try:
+        msgs.append(wingsens.encode_wingsens(c["t"], c["wing"], c["layout"]))
+    except ValueError:
+        pass
+    frames = []
+    for m in msgs:
+        mav.seq = 0
+        frames.append(m.pack(mav))
+    out.append(frames)
+pickle.dump(out, open(sys.argv[2], "wb"))
+"""
+
+
+def test_the_conversions_are_the_reference_commits(tmp_path):
+    """This tree's per-period payloads (and HIGHRES_IMU, which shares HIL_SENSOR's fields) against the
+    reference commit's encoders, run from its own code in a subprocess (the conversions as written
+    before they were shared), over random records: the same frames."""
+    import os
+    import pickle
+    import subprocess
+    import sys
+
+    from tests.test_speed_bit_identity import _reference_tree
+
+    tree = _reference_tree()
+    rng = np.random.default_rng(23)
+    cases = []
+    for i in range(300):
+        t = float(rng.uniform(0, 1e5)) if i % 9 else float(rng.choice([0.0, -1.0, np.nan, 1e16]))
+        nb, nt = (int(v) for v in rng.integers(0, 14, 2))
+        gps = _gps(rng, t)
+        gps = dataclasses.replace(gps, vel_ned_m_s=np.nan_to_num(gps.vel_ned_m_s))  # (NaN: no course, refused)
+        cases.append({"t": t, "fields": int(rng.integers(0, 2**32)), "layout": int(rng.integers(0, 2**24)),
+                      "imu": dataclasses.asdict(_imu(rng, float(rng.uniform(0, 1e5)))),
+                      "gps": dataclasses.asdict(gps), "truth": dataclasses.asdict(_truth(rng, t)),
+                      "elastic": dataclasses.asdict(_elastic(rng, t, nb, nt)),
+                      "wing": _x(rng, int(rng.integers(0, wingsens.MAX_CHANNELS + 4)))})
+    (tmp_path / "cases.pkl").write_bytes(pickle.dumps(cases))
+    subprocess.run([sys.executable, "-c", REFERENCE_ENCODERS, str(tmp_path / "cases.pkl"), str(tmp_path / "ref.pkl")],
+                   env=dict(os.environ, PYTHONPATH=str(tree)), cwd=tree, check=True, timeout=300)
+    reference = pickle.loads((tmp_path / "ref.pkl").read_bytes())
+    mav = M.MAVLink(None, srcSystem=7, srcComponent=3)
+    for c, want in zip(cases, reference, strict=True):
+        imu = ImuSample(**c["imu"])
+        msgs = [hil_payloads.hil_sensor(codec.time_usec(c["t"]), imu, c["fields"]),
+                codec.encode_highres_imu(imu, c["fields"] & 0xFFFF), hil_payloads.hil_gps(GpsSample(**c["gps"])),
+                hil_payloads.hil_state_quaternion(StateTruth(**c["truth"])),
+                *hil_payloads.elastic(ElasticSample(**c["elastic"]))]
+        if c["wing"].size <= wingsens.MAX_CHANNELS:
+            msgs.append(hil_payloads.wingsens(c["t"], c["wing"], c["layout"]))
+        got = []
+        for m in msgs:
+            mav.seq = 0
+            got.append(m.pack(mav))
+        assert got == want

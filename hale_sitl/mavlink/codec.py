@@ -110,13 +110,30 @@ def _euler(w: float, x: float, y: float, z: float) -> np.ndarray:
     return np.array([roll, pitch, yaw])
 
 
+FLOAT64 = np.dtype(np.float64)
+"""numpy's float64 dtype: arrays of float64 mostly carry this object (``is`` is the cheap test)."""
+
+
 def _f(values) -> list[float]:
-    if type(values) is np.ndarray and values.dtype == np.float64 and values.ndim == 1:
+    if type(values) is np.ndarray and values.ndim == 1 and (values.dtype is FLOAT64 or values.dtype == FLOAT64):
         return values.tolist()  # the same floats, without a float() call each
     return [float(v) for v in values]
 
 
 # ---------------------------------------------------------------- HIL link
+# Each ``*_fields`` function gives a message's field values, converted to wire units, in the order
+# its pymavlink constructor takes them: the one place those conversions are written.  The
+# ``encode_*`` functions build pymavlink's message from them; hale_sitl.mavlink.hil_payloads packs
+# them straight into a payload (the plant's per-period messages).
+def hil_sensor_fields(t_us: int, imu: ImuSample, fields_updated: int = HIL_SENSOR_ALL, sensor_id: int = 0) -> tuple:
+    """``HIL_SENSOR``'s (and ``HIGHRES_IMU``'s: the same fields in the same order) field values for
+    ``imu`` stamped ``t_us`` [us] (see :func:`encode_hil_sensor`)."""
+    a, g, m = _f(imu.accel_b_m_s2), _f(imu.gyro_b_rad_s), _f(imu.mag_b_gauss)
+    return (t_us, a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2],
+            float(imu.abs_pressure_pa) / PA_PER_HPA, float(imu.diff_pressure_pa) / PA_PER_HPA,
+            float(imu.pressure_alt_m), float(imu.temperature_c), int(fields_updated), int(sensor_id))
+
+
 def encode_hil_sensor(imu: ImuSample, fields_updated: int = HIL_SENSOR_ALL, sensor_id: int = 0):
     """ImuSample -> ``HIL_SENSOR``.
 
@@ -131,19 +148,7 @@ def encode_hil_sensor(imu: ImuSample, fields_updated: int = HIL_SENSOR_ALL, sens
     sensor_id : int
         Sensor instance (0).
     """
-    a, g, m = _f(imu.accel_b_m_s2), _f(imu.gyro_b_rad_s), _f(imu.mag_b_gauss)
-    return mavlink.MAVLink_hil_sensor_message(
-        time_usec(imu.time_s),
-        a[0], a[1], a[2],
-        g[0], g[1], g[2],
-        m[0], m[1], m[2],
-        float(imu.abs_pressure_pa) / PA_PER_HPA,
-        float(imu.diff_pressure_pa) / PA_PER_HPA,
-        float(imu.pressure_alt_m),
-        float(imu.temperature_c),
-        int(fields_updated),
-        int(sensor_id),
-    )
+    return mavlink.MAVLink_hil_sensor_message(*hil_sensor_fields(time_usec(imu.time_s), imu, fields_updated, sensor_id))
 
 
 def decode_hil_sensor(msg) -> ImuSample:
@@ -159,29 +164,21 @@ def decode_hil_sensor(msg) -> ImuSample:
 _IMU, _GPS, _TRUTH = record_maker(ImuSample), record_maker(GpsSample), record_maker(StateTruth)
 
 
+def hil_gps_fields(gps: GpsSample, sensor_id: int = 0) -> tuple:
+    """``HIL_GPS``'s field values for ``gps`` (see :func:`encode_hil_gps`)."""
+    v = _f(gps.vel_ned_m_s)
+    return (time_usec(gps.time_s), int(gps.fix_type), deg_e7(gps.lat_deg), deg_e7(gps.lon_deg),
+            _i32(gps.alt_m * 1e3), _u16(gps.eph_m * 100.0), _u16(gps.epv_m * 100.0),
+            _u16(math.hypot(v[0], v[1]) * 100.0), _i16(v[0] * 100.0), _i16(v[1] * 100.0), _i16(v[2] * 100.0),
+            course_over_ground_cdeg(v), _sat_int(gps.satellites, 0, 255), int(sensor_id), 0)
+
+
 def encode_hil_gps(gps: GpsSample, sensor_id: int = 0):
     """GpsSample -> ``HIL_GPS`` (degE7, mm MSL, cm/s, cdeg, eph/epv in cm).
 
     ``yaw`` is 0 (not available), as from a single-antenna receiver.
     """
-    v = _f(gps.vel_ned_m_s)
-    return mavlink.MAVLink_hil_gps_message(
-        time_usec(gps.time_s),
-        int(gps.fix_type),
-        deg_e7(gps.lat_deg),
-        deg_e7(gps.lon_deg),
-        _i32(gps.alt_m * 1e3),
-        _u16(gps.eph_m * 100.0),
-        _u16(gps.epv_m * 100.0),
-        _u16(math.hypot(v[0], v[1]) * 100.0),
-        _i16(v[0] * 100.0),
-        _i16(v[1] * 100.0),
-        _i16(v[2] * 100.0),
-        course_over_ground_cdeg(v),
-        _sat_int(gps.satellites, 0, 255),
-        int(sensor_id),
-        0,
-    )
+    return mavlink.MAVLink_hil_gps_message(*hil_gps_fields(gps, sensor_id))
 
 
 def decode_hil_gps(msg) -> GpsSample:
@@ -192,28 +189,22 @@ def decode_hil_gps(msg) -> GpsSample:
                 msg.eph * 1e-2, msg.epv * 1e-2, msg.fix_type, msg.satellites_visible)
 
 
+def hil_state_quaternion_fields(truth: StateTruth) -> tuple:
+    """``HIL_STATE_QUATERNION``'s field values for ``truth`` (see :func:`encode_hil_state_quaternion`)."""
+    v, w, a = _f(truth.vel_ned_m_s), _f(truth.omega_b_rad_s), _f(truth.accel_b_m_s2)
+    return (time_usec(truth.time_s), _f(truth.quat_wxyz), w[0], w[1], w[2], deg_e7(truth.lat_deg),
+            deg_e7(truth.lon_deg), _i32(truth.alt_m * 1e3), _i16(v[0] * 100.0), _i16(v[1] * 100.0),
+            _i16(v[2] * 100.0), _u16(truth.airspeed_indicated_m_s * 100.0), _u16(truth.airspeed_true_m_s * 100.0),
+            _i16(a[0] / G0_M_S2 * 1e3), _i16(a[1] / G0_M_S2 * 1e3), _i16(a[2] / G0_M_S2 * 1e3))
+
+
 def encode_hil_state_quaternion(truth: StateTruth):
     """StateTruth -> ``HIL_STATE_QUATERNION`` (ground truth).
 
     Quaternion w,x,y,z [-]; body rates [rad/s]; lat/lon [degE7]; alt [mm];
     NED velocity [cm/s]; indicated/true airspeed [cm/s]; specific force [mG].
     """
-    v, w, a = _f(truth.vel_ned_m_s), _f(truth.omega_b_rad_s), _f(truth.accel_b_m_s2)
-    mg = [_i16(ai / G0_M_S2 * 1e3) for ai in a]
-    return mavlink.MAVLink_hil_state_quaternion_message(
-        time_usec(truth.time_s),
-        _f(truth.quat_wxyz),
-        w[0], w[1], w[2],
-        deg_e7(truth.lat_deg),
-        deg_e7(truth.lon_deg),
-        _i32(truth.alt_m * 1e3),
-        _i16(v[0] * 100.0),
-        _i16(v[1] * 100.0),
-        _i16(v[2] * 100.0),
-        _u16(truth.airspeed_indicated_m_s * 100.0),
-        _u16(truth.airspeed_true_m_s * 100.0),
-        mg[0], mg[1], mg[2],
-    )
+    return mavlink.MAVLink_hil_state_quaternion_message(*hil_state_quaternion_fields(truth))
 
 
 def decode_hil_state_quaternion(msg) -> StateTruth:
@@ -431,17 +422,7 @@ def encode_scaled_pressure(imu: ImuSample):
 def encode_highres_imu(imu: ImuSample, fields_updated: int = HIL_SENSOR_ALL, sensor_id: int = 0):
     """ImuSample -> ``HIGHRES_IMU`` (same units and ``fields_updated`` bits
     as HIL_SENSOR: m/s^2, rad/s, gauss, hPa, m, degC)."""
-    a, g, m = _f(imu.accel_b_m_s2), _f(imu.gyro_b_rad_s), _f(imu.mag_b_gauss)
-    return mavlink.MAVLink_highres_imu_message(
-        time_usec(imu.time_s),
-        a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2],
-        float(imu.abs_pressure_pa) / PA_PER_HPA,
-        float(imu.diff_pressure_pa) / PA_PER_HPA,
-        float(imu.pressure_alt_m),
-        float(imu.temperature_c),
-        int(fields_updated),
-        int(sensor_id),
-    )
+    return mavlink.MAVLink_highres_imu_message(*hil_sensor_fields(time_usec(imu.time_s), imu, fields_updated, sensor_id))
 
 
 def _deg_0_360(angle_rad: float) -> int:

@@ -22,9 +22,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from hale_sitl.sensors.samples import ElasticSample, record_maker
 
-from .codec import time_usec
+from .codec import FLOAT64, time_usec
 
 ELASTIC_NAME = "ELASTIC"
+_NAME = ELASTIC_NAME.encode("ascii")
 FLOATS_PER_MESSAGE = 58
 
 ELASTIC_HEADER: tuple[str, ...] = (
@@ -67,13 +68,24 @@ def _size(x) -> int:
     return x.size if type(x) is np.ndarray else np.size(x)
 
 
-def _mode_counts(sample: ElasticSample) -> tuple[int, int]:
-    nb, nt = _size(sample.q_r), _size(sample.xi_r)
-    for name, count in ELASTIC_ARRAYS:
-        expected = nb if count == "n_bending" else nt
-        if _size(getattr(sample, name)) != expected:
-            raise ValueError(f"ElasticSample.{name} has {np.size(getattr(sample, name))} values, expected {expected} ({count})")
+_BENDING = tuple(count == "n_bending" for _, count in ELASTIC_ARRAYS)
+_FIRST_BENDING, _FIRST_TORSION = _BENDING.index(True), _BENDING.index(False)
+
+
+def _counts_of(sizes: list) -> tuple[int, int]:
+    """(n_bending, n_torsion) from the sizes of the arrays of ELASTIC_ARRAYS, in its order: each
+    count is its first array's size, and every array must have its count's size."""
+    nb, nt = sizes[_FIRST_BENDING], sizes[_FIRST_TORSION]
+    expected = [nb if bending else nt for bending in _BENDING]
+    if sizes != expected:
+        k = next(i for i, (n, e) in enumerate(zip(sizes, expected)) if n != e)
+        name, count = ELASTIC_ARRAYS[k]
+        raise ValueError(f"ElasticSample.{name} has {sizes[k]} values, expected {expected[k]} ({count})")
     return nb, nt
+
+
+def _mode_counts(sample: ElasticSample) -> tuple[int, int]:
+    return _counts_of([_size(getattr(sample, name)) for name, _ in ELASTIC_ARRAYS])
 
 
 def pack_elastic(sample: ElasticSample) -> np.ndarray:
@@ -129,27 +141,36 @@ if tuple(f.name for f in dataclasses.fields(ElasticSample)) != \
     raise ImportError("ElasticSample's fields are not in the order unpack_elastic builds them")
 
 
+def elastic_fields(sample: ElasticSample) -> list[tuple]:
+    """The field values (pymavlink's constructor order) of each ELASTIC ``DEBUG_FLOAT_ARRAY`` of
+    ``sample``: the floats of :func:`elastic_values` in chunks of 58, ``array_id`` 0, 1, ..."""
+    values = elastic_values(sample)
+    t_us = time_usec(sample.time_s)
+    return [(t_us, _NAME, k, values[k * FLOATS_PER_MESSAGE:(k + 1) * FLOATS_PER_MESSAGE])
+            for k in range(len(values) // FLOATS_PER_MESSAGE)]
+
+
 def encode_elastic(sample: ElasticSample) -> list:
     """ElasticSample -> list of ``DEBUG_FLOAT_ARRAY`` messages (one unless the
     layout exceeds 58 floats)."""
-    values = elastic_values(sample)
-    n_msgs = len(values) // FLOATS_PER_MESSAGE
-    t_us = time_usec(sample.time_s)
-    name = ELASTIC_NAME.encode("ascii")
-    return [mavlink.MAVLink_debug_float_array_message(
-                t_us, name, k, values[k * FLOATS_PER_MESSAGE:(k + 1) * FLOATS_PER_MESSAGE])
-            for k in range(n_msgs)]
+    return [mavlink.MAVLink_debug_float_array_message(*fields) for fields in elastic_fields(sample)]
+
+
+def _float_list(a) -> list:
+    """An array's floats, flattened, as Python floats (a 1-D float64 array's own, without a copy)."""
+    if type(a) is np.ndarray and (a.dtype is FLOAT64 or a.dtype == FLOAT64):
+        return (a if a.ndim == 1 else a.ravel()).tolist()
+    return np.asarray(a, dtype=float).ravel().tolist()
 
 
 def elastic_values(sample: ElasticSample) -> list:
     """The floats of :func:`pack_elastic` as Python floats, without the intermediate arrays, zero-padded
     to whole messages (what :func:`encode_elastic` sends)."""
-    nb, nt = _mode_counts(sample)
+    arrays = [_float_list(getattr(sample, name)) for name, _ in ELASTIC_ARRAYS]
+    nb, nt = _counts_of([len(a) for a in arrays])
     values = [float(nb), float(nt)] + [float(getattr(sample, n)) for n in ELASTIC_HEADER[2:]]
-    for name, _ in ELASTIC_ARRAYS:
-        a = getattr(sample, name)
-        values += (a.ravel() if type(a) is np.ndarray and a.dtype == np.float64
-                   else np.asarray(a, dtype=float).ravel()).tolist()
+    for a in arrays:
+        values += a
     n_msgs = max(1, math.ceil(len(values) / FLOATS_PER_MESSAGE))
     return values + [0.0] * (n_msgs * FLOATS_PER_MESSAGE - len(values))
 

@@ -41,16 +41,23 @@ def layout_id(names) -> int:
     return crc & 0xFFFFFF
 
 
-def encode_wingsens(time_s: float, values, layout: int) -> "mavlink.MAVLink_debug_float_array_message":
-    """One WINGSENS message for the readings ``values`` (n <= 56) at ``time_s`` [s]."""
+_NAME = WINGSENS_NAME.encode("ascii")
+_ZEROS = [0.0] * MAX_CHANNELS
+
+
+def wingsens_fields(time_s: float, values, layout: int) -> tuple:
+    """The WINGSENS ``DEBUG_FLOAT_ARRAY``'s field values (pymavlink's constructor order) for the
+    readings ``values`` (n <= 56) at ``time_s`` [s]: the layout of the module docstring."""
     v = np.asarray(values, dtype=float).ravel()
     if v.size > MAX_CHANNELS:
         raise ValueError(f"WINGSENS carries at most {MAX_CHANNELS} channels (got {v.size})")
-    data = [0.0] * 58
-    data[0], data[1] = float(v.size), float(layout)
-    data[2:2 + v.size] = [float(x) for x in v]
-    return mavlink.MAVLink_debug_float_array_message(time_usec(time_s), WINGSENS_NAME.encode("ascii"),
-                                                     WINGSENS_ARRAY_ID, data)
+    data = [float(v.size), float(layout)] + v.tolist() + _ZEROS[v.size:]
+    return time_usec(time_s), _NAME, WINGSENS_ARRAY_ID, data
+
+
+def encode_wingsens(time_s: float, values, layout: int) -> "mavlink.MAVLink_debug_float_array_message":
+    """One WINGSENS message for the readings ``values`` (n <= 56) at ``time_s`` [s]."""
+    return mavlink.MAVLink_debug_float_array_message(*wingsens_fields(time_s, values, layout))
 
 
 def is_wingsens(msg) -> bool:
@@ -75,4 +82,4 @@ def decode_wingsens(msg) -> tuple[float, int, np.ndarray]:
 
 
 __all__ = ["MAX_CHANNELS", "WINGSENS_ARRAY_ID", "WINGSENS_NAME", "decode_wingsens", "encode_wingsens",
-           "is_wingsens", "layout_id"]
+           "is_wingsens", "layout_id", "wingsens_fields"]
