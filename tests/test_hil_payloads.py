@@ -15,7 +15,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from hale_sitl.mavlink import codec, elastic, fastcodec, hil_payloads, wingsens
-from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth
+from hale_sitl.sensors.samples import ActuatorCommand, ElasticSample, GpsSample, ImuSample, StateTruth
 
 
 def _x(rng, shape=()):
@@ -194,9 +194,19 @@ def test_hil_link_sends_the_reference_encoders_frames(tmp_path):
     assert logged[0][7] == M.MAVLINK_MSG_ID_HEARTBEAT and logged[1] == got[0] and logged[2:] == want
 
 
+def _padded(values) -> np.ndarray:
+    """The reference padding: 16 float64 zeros, the first of them overwritten by the values given."""
+    flat = [float(v) for v in np.ravel(np.asarray(values, dtype=object))][:16]
+    out = np.zeros(16)
+    for i, v in enumerate(flat):
+        out[i] = v
+    return out
+
+
 def test_the_link_decodes_the_actuators_as_the_reference_decoder():
-    # HilLink._handle's own HIL_ACTUATOR_CONTROLS decode against channels.decode_actuators, from
-    # pymavlink's message and from the light record of its frame
+    # HilLink._handle (channels.decode_actuators, its 16-channel fast path included) against the
+    # fields written out, from pymavlink's message and from the light record of its frame; and
+    # pad_controls for every shape an actuator message or a caller gives
     from hale_sitl.mavlink import channels
     from hale_sitl.mavlink.hil import HilLink
 
@@ -206,17 +216,30 @@ def test_the_link_decodes_the_actuators_as_the_reference_decoder():
     try:
         for _ in range(200):
             controls = [float(v) for v in _x(rng, 16)]
-            msg = M.MAVLink_hil_actuator_controls_message(int(rng.integers(0, 2**63)), controls,
-                                                          int(rng.integers(0, 256)), int(rng.integers(0, 2**63)))
+            t_us, flags = int(rng.integers(0, 2**63)), int(rng.integers(0, 2**63))
+            msg = M.MAVLink_hil_actuator_controls_message(t_us, controls, int(rng.integers(0, 256)), flags)
             light = fastcodec.decode_frame_light(msg.pack(mav))
+            want = _padded(np.float32(controls))  # (float32 on the wire)
             for m in (msg, light):
                 link._handle(m)
-                got, want = link.latest, channels.decode_actuators(m)
-                assert got.time_s == want.time_s and got.lockstep == want.lockstep and got.source == want.source
-                assert np.array_equal(got.controls, want.controls, equal_nan=True)
-                assert got.controls.dtype == want.controls.dtype and got.controls.shape == want.controls.shape
+                got = link.latest
+                assert type(got) is ActuatorCommand and got.source == "HIL_ACTUATOR_CONTROLS"
+                assert got.time_s == t_us * 1e-6 and got.lockstep is bool(flags & 1)
+                assert got.controls.dtype == np.float64 and got.controls.shape == (16,)
+                assert np.array_equal(got.controls, want if m is light else _padded(controls), equal_nan=True)
+            servo = M.MAVLink_servo_output_raw_message(t_us % 2**32, 0, *(int(v) for v in rng.integers(900, 2100, 16)))
+            link._handle(servo)
+            assert link.latest == ActuatorCommand(servo.time_usec * 1e-6, link.latest.controls, False, "SERVO_OUTPUT_RAW")
+            assert link.latest.controls.shape == (16,)
     finally:
         link.close()
+    for values in ([], [0.5], [float(v) for v in _x(rng, 7)], tuple(_x(rng, 16)), _x(rng, 16), _x(rng, 20).tolist(),
+                   _x(rng, (4, 4)), _x(rng, (4, 4)).tolist(), np.float32(_x(rng, 16)), list(range(16)), 0.25):
+        got = channels.pad_controls(values)
+        assert got.dtype == np.float64 and got.shape == (16,)
+        assert np.array_equal(got, _padded(values), equal_nan=True)
+        if isinstance(values, np.ndarray):
+            assert not np.shares_memory(got, values)  # a record of its own
 
 
 def test_a_payload_message_reads_like_the_message_it_packs():
@@ -237,7 +260,7 @@ import pickle, sys
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 from hale_sitl.mavlink import codec, elastic, wingsens
-from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth
+from hale_sitl.sensors.samples import ActuatorCommand, ElasticSample, GpsSample, ImuSample, StateTruth
 cases = pickle.load(open(sys.argv[1], "rb"))
 mav = M.MAVLink(None, srcSystem=7, srcComponent=3)
 out = []

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from hale_sitl.sensors.samples import ActuatorCommand
+from hale_sitl.sensors.samples import ActuatorCommand, record_maker
 
 THRUST_PAIR_1 = 0
 THRUST_PAIR_2 = 1
@@ -91,10 +91,18 @@ def pad_controls(controls) -> np.ndarray:
     Decoded commands keep what the autopilot sent: the plant's actuator model
     is the one place that clamps them and counts every clamped value.
     """
+    if type(controls) in _FLAT_TYPES and len(controls) == N_CONTROLS:
+        out = np.array(controls, dtype=float)  # every channel given (HIL_ACTUATOR_CONTROLS): nothing to pad
+        if out.ndim == 1:
+            return out
     out = np.zeros(N_CONTROLS)
     values = np.asarray(controls, dtype=float).ravel()[:N_CONTROLS]
     out[: values.size] = values
     return out
+
+
+_FLAT_TYPES = (list, tuple, np.ndarray)
+_COMMAND = record_maker(ActuatorCommand)  # every period's answer, without the frozen dataclass's __init__
 
 
 def decode_hil_actuator_controls(msg) -> ActuatorCommand:
@@ -105,12 +113,8 @@ def decode_hil_actuator_controls(msg) -> ActuatorCommand:
     msg : MAVLink_hil_actuator_controls_message
         ``time_usec`` [us], ``controls`` [-], ``flags`` (bit 0 lockstep).
     """
-    return ActuatorCommand(
-        time_s=msg.time_usec * 1e-6,
-        controls=pad_controls(msg.controls),
-        lockstep=bool(msg.flags & LOCKSTEP_FLAG),
-        source="HIL_ACTUATOR_CONTROLS",
-    )
+    return _COMMAND(msg.time_usec * 1e-6, pad_controls(msg.controls), bool(msg.flags & LOCKSTEP_FLAG),
+                    "HIL_ACTUATOR_CONTROLS")
 
 
 def controls_from_pwm(pwm_us) -> np.ndarray:
@@ -146,12 +150,7 @@ def decode_servo_output_raw(msg) -> ActuatorCommand:
     wraps every 4295 s; never lockstep.
     """
     pwm = [getattr(msg, f"servo{i + 1}_raw", 0) for i in range(N_CONTROLS)]
-    return ActuatorCommand(
-        time_s=msg.time_usec * 1e-6,
-        controls=controls_from_pwm(pwm),
-        lockstep=False,
-        source="SERVO_OUTPUT_RAW",
-    )
+    return _COMMAND(msg.time_usec * 1e-6, controls_from_pwm(pwm), False, "SERVO_OUTPUT_RAW")
 
 
 def decode_actuators(msg) -> ActuatorCommand | None:

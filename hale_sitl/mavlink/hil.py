@@ -36,7 +36,6 @@ import time
 from collections import deque
 from dataclasses import dataclass
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from hale_sitl.sensors.samples import ActuatorCommand, ElasticSample, GpsSample, ImuSample, StateTruth
@@ -296,12 +295,7 @@ class HilLink:
             self.stats.foreign_dropped += 1
             return
         if kind in ("HIL_ACTUATOR_CONTROLS", "SERVO_OUTPUT_RAW"):
-            controls = msg.controls if kind == "HIL_ACTUATOR_CONTROLS" else ()
-            if len(controls) == channels.N_CONTROLS:  # every channel given: what pad_controls would keep
-                cmd = ActuatorCommand(msg.time_usec * 1e-6, np.array(controls, dtype=float),
-                                      bool(msg.flags & channels.LOCKSTEP_FLAG), kind)
-            else:
-                cmd = channels.decode_actuators(msg)
+            cmd = channels.decode_actuators(msg)
             self.stats.actuators_received += 1
             self.latest = cmd
             self.latest_wall_s = time.monotonic()
