@@ -117,3 +117,64 @@ def test_the_plain_lockstep_link_skips_late_answers_too():
         assert link.stats.stale_actuators == 2 * 49 and link.stats.lockstep_timeouts == 0
     finally:
         link.close()
+
+
+class RecordingAutopilot(LoopbackAutopilot):
+    """The loopback autopilot, keeping (type, time_usec) of every message it is sent."""
+
+    def __init__(self):
+        super().__init__()
+        self.received = []
+
+    def send(self, msg, time_s=None, peer=None):
+        self.received.append((msg.get_type(), int(getattr(msg, "time_usec", -1))))
+        super().send(msg, time_s, peer)
+
+
+def _gps_msg(t_us):
+    return M.MAVLink_hil_gps_message(t_us, 3, 0, 0, 0, 100, 100, 0, 0, 0, 0, 0, 10, 0, 0)
+
+
+def _run_resending(faults, resend_at, n=300):
+    """``n`` periods (HIL_GPS every 25th), each in ``resend_at`` sent twice as the plant's loop re-sends
+    it: what the autopilot received ((type, time_usec) in order), the commands used, the counters."""
+    inner = RecordingAutopilot()
+    ft = FaultyTransport(inner, faults, DT, np.full(7, -1.0))
+    got = []
+    for k in range(n):
+        t_us = int(round(k * DT * 1e6))
+        for _ in range(2 if k in resend_at else 1):
+            if k % 25 == 0:
+                ft.send(_gps_msg(t_us), time_s=k * DT)
+            ft.send(M.MAVLink_hil_sensor_message(t_us, *([0.0] * 12), 0, 0), time_s=k * DT)
+        answers = [m for m in ft.recv(1.0) if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+        assert len(answers) == 1
+        got.append(answers[0].controls[0])
+    return inner.received, got, ft.counters_faults
+
+
+def test_a_resent_period_leaves_nothing_behind_for_the_next():
+    # the plant sends a GPS period again (HIL_GPS + HIL_SENSOR) after a lockstep timeout, which
+    # depends on the wall clock: the re-send's HIL_GPS goes out with its HIL_SENSOR, not with the
+    # next period's packet (the autopilot would take it as the next frame's fresh fix)
+    plain, plain_controls, _ = _run_resending(LinkFaults(), ())
+    resent, controls, _ = _run_resending(LinkFaults(), set(range(0, 300, 25)))
+    for i, (kind, t_us) in enumerate(resent):
+        if kind == "HIL_GPS":
+            assert resent[i + 1] == ("HIL_SENSOR", t_us)  # each fix goes with its own period's sensors
+    # the same messages in the same order, each re-sent pair (right after its first) taken out
+    again = [i for i in range(2, len(resent) - 1) if resent[i - 2:i] == resent[i:i + 2] and resent[i][0] == "HIL_GPS"]
+    assert len(again) == 12
+    assert [m for i, m in enumerate(resent) if not any(j <= i < j + 2 for j in again)] == plain
+    assert controls == plain_controls
+
+
+def test_a_resent_period_still_on_its_way_is_not_sent_past_the_faults():
+    # latency: the plant waits, in period k, for the answer to the sensor packet of k - 2 delivered
+    # now; a re-send of period k (whenever the wall clock says) must not hand the autopilot period k
+    # ahead of its packet (nor, lost, at all): the autopilot gets exactly what it gets without re-sends
+    faults = LinkFaults(latency_s=0.008, loss_fraction=0.1, seed=4)
+    plain, plain_controls, _ = _run_resending(faults, ())
+    resent, controls, counters = _run_resending(faults, set(range(0, 300, 5)))
+    assert resent == plain and controls == plain_controls
+    assert counters.resends_held == 60

@@ -28,6 +28,12 @@ deterministic, bit for bit:
   period and the flight would depend on that load.  (The plain lockstep
   link skips them the same way: ``HilLink`` answers a period only with a
   command stamped for it or later, ``stats.stale_actuators``.)
+* **Re-sends.**  A period the plant sends again while it waits for its answer
+  (HIL_GPS and HIL_SENSOR once more after a lockstep timeout, when the wall
+  clock says so) goes out at once, as it is, if its packet was delivered and
+  is not answered yet (the autopilot answers it again: a stale answer,
+  above); a period whose packet is still on its way or lost is not sent
+  again (``resends_held``): sent, it would pass the faults.
 * **Latency and jitter.**  A packet sent at t arrives at
   t + ``latency_s`` + U(0, ``jitter_s``), rounded up to the next sensor
   period (the loop's resolution), never before the packet sent ahead of it
@@ -108,6 +114,8 @@ class LinkFaultCounters:
     up_stale: int = 0
     """Lockstep answers stamped no newer than one already read (duplicates, failsafe trims): dropped."""
     outage_dropped: int = 0
+    resends_held: int = 0
+    """Re-sends of a period not delivered yet (in flight or lost): not sent."""
     answers_synthesized: int = 0
     delay_periods_max: int = 0
     outage_wall_s: float = 0.0
@@ -146,6 +154,7 @@ class FaultyTransport:
         self._awaiting: set = set()
         self._newest_answer_us = -1  # the newest lockstep answer's stamp read so far
         self._now_us = 0
+        self._periods = 0  # sensor periods sent so far
         self._answer_due = False
         self._src = (1, 1)
         self._header = None
@@ -198,10 +207,12 @@ class FaultyTransport:
             self._pending.append((msg, time_s, peer))
             return
         t_us = int(msg.time_usec)
-        if t_us <= self._now_us and self._now_us:
-            self.inner.send(msg, time_s=time_s, peer=peer)  # a re-send while waiting
+        if self._periods and t_us <= self._now_us:  # (the first period's re-send included)
+            self._resend(t_us, self._pending + [(msg, time_s, peer)])
+            self._pending = []
             return
         self._now_us = t_us
+        self._periods += 1
         bundle = self._pending + [(msg, time_s, peer)]
         self._pending = []
         self.counters_faults.down_sent += 1
@@ -222,6 +233,17 @@ class FaultyTransport:
                 keep.append((deliver_us, packet))
         self._down = keep
         self._answer_due = True
+
+    def _resend(self, t_us: int, bundle: list) -> None:
+        """A period the plant sends again while it waits (the wall clock decides when): sent as it is
+        if the autopilot has it and has not answered it yet, with its HIL_GPS (left pending, that
+        would reach the autopilot with the next period's packet as that frame's fresh fix); else not
+        sent (still on its way or lost: sent now, it would pass the faults)."""
+        if t_us not in self._awaiting:
+            self.counters_faults.resends_held += 1
+            return
+        for m, ts, p in bundle:
+            self.inner.send(m, time_s=ts, peer=p)
 
     # -------------------------------------------------------- autopilot -> plant
     def _incoming(self, msg, out: list) -> None:
