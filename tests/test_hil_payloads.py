@@ -229,7 +229,8 @@ def test_the_link_decodes_the_actuators_as_the_reference_decoder():
                 assert np.array_equal(got.controls, want if m is light else _padded(controls), equal_nan=True)
             servo = M.MAVLink_servo_output_raw_message(t_us % 2**32, 0, *(int(v) for v in rng.integers(900, 2100, 16)))
             link._handle(servo)
-            assert link.latest == ActuatorCommand(servo.time_usec * 1e-6, link.latest.controls, False, "SERVO_OUTPUT_RAW")
+            want = ActuatorCommand(servo.time_usec * 1e-6, link.latest.controls, False, "SERVO_OUTPUT_RAW")
+            assert link.latest == want
             assert link.latest.controls.shape == (16,)
     finally:
         link.close()
@@ -270,7 +271,8 @@ for c in cases:
     sensor = codec.encode_hil_sensor(imu, c["fields"])
     sensor.time_usec = codec.time_usec(c["t"])
     msgs += [sensor, codec.encode_highres_imu(imu, c["fields"] & 0xFFFF), codec.encode_hil_gps(GpsSample(**c["gps"])),
-             codec.encode_hil_state_quaternion(StateTruth(**c["truth"])), *elastic.encode_elastic(ElasticSample(**c["elastic"]))]
+             codec.encode_hil_state_quaternion(StateTruth(**c["truth"])),
+             *elastic.encode_elastic(ElasticSample(**c["elastic"]))]
     try:
         msgs.append(wingsens.encode_wingsens(c["t"], c["wing"], c["layout"]))
     except ValueError:

@@ -422,7 +422,8 @@ def encode_scaled_pressure(imu: ImuSample):
 def encode_highres_imu(imu: ImuSample, fields_updated: int = HIL_SENSOR_ALL, sensor_id: int = 0):
     """ImuSample -> ``HIGHRES_IMU`` (same units and ``fields_updated`` bits
     as HIL_SENSOR: m/s^2, rad/s, gauss, hPa, m, degC)."""
-    return mavlink.MAVLink_highres_imu_message(*hil_sensor_fields(time_usec(imu.time_s), imu, fields_updated, sensor_id))
+    fields = hil_sensor_fields(time_usec(imu.time_s), imu, fields_updated, sensor_id)
+    return mavlink.MAVLink_highres_imu_message(*fields)
 
 
 def _deg_0_360(angle_rad: float) -> int:

@@ -260,8 +260,9 @@ def replay_scenario(sc: Scenario | str, out_dir, gains: str | None = None, plots
                    real_time_factor=round(plant.time_s / run_wall, 3) if run_wall > 0 else None)
     if lf is not None:
         c = transport.counters_faults
-        summary["link"] = {k: getattr(c, k) for k in ("down_sent", "down_lost", "up_received", "up_lost",
-                                                      "up_stale", "resends_held", "outage_dropped", "answers_synthesized", "delay_periods_max")}
+        summary["link"] = {k: getattr(c, k) for k in ("down_sent", "down_lost", "up_received", "up_lost", "up_stale",
+                                                      "resends_held", "outage_dropped", "answers_synthesized",
+                                                      "delay_periods_max")}
     (log_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     if not plots:
         return summary
