@@ -36,7 +36,7 @@ plant = make_plant(cfg, log_dir=sys.argv[1], aircraft_path=sys.argv[2])
 c = plant.trim_command.copy()
 c[4] += 0.05
 plant.step(c)
-plant.run(2.0)
+plant.run(float(sys.argv[3]) if len(sys.argv) > 3 else 2.0)
 out = plant.output
 np.savez(sys.argv[1] + "/output.npz", accel=out.imu.accel_b_m_s2, mag=out.imu.mag_b_gauss, wing=out.wing,
          p=out.imu.abs_pressure_pa, diff=out.imu.diff_pressure_pa)
@@ -90,12 +90,13 @@ def _reference_tree() -> Path:
     return tree
 
 
-def fly_reference(tree: Path, log_dir: Path) -> None:
-    """:data:`FLIGHT`, flown by the reference tree's code, logged into ``log_dir``."""
+def fly_reference(tree: Path, log_dir: Path, flight_s: float = 2.0) -> None:
+    """:data:`FLIGHT`, flown by the reference tree's code, logged into ``log_dir`` (``flight_s``: its
+    ``plant.run``, 2 s; tests/warm_kernels.py flies less, only to compile the same kernels)."""
     log_dir.mkdir()
     env = dict(os.environ, PYTHONPATH=str(tree))
-    subprocess.run([sys.executable, "-c", FLIGHT, str(log_dir), str(AIRCRAFT)], env=env, check=True, timeout=900,
-                   cwd=tree)
+    subprocess.run([sys.executable, "-c", FLIGHT, str(log_dir), str(AIRCRAFT), repr(float(flight_s))], env=env,
+                   check=True, timeout=900, cwd=tree)
 
 
 def reference_dynamics():

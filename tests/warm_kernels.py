@@ -21,18 +21,20 @@ import time
 
 
 def warm_plant(report) -> None:
-    """The plant's one-period kernel (built with the plant) and its batch chunks, noise on and off."""
+    """The plant's one-period kernel (built with the plant) and its batch chunks.  One plant, noise on:
+    the noise switch is an argument of the kernels, not a type, so a plant without noise compiles
+    nothing more (measured: every kernel function has one signature; the second plant the warm-up
+    built cost ~1 s of CPU and compiled nothing)."""
     from hale_sitl.model.model import FlexibleAircraft
     from hale_sitl.runtime.plant import PlantConfig, make_plant
     from hale_sitl.sensors.models import SensorConfig
 
     t = time.monotonic()
     fa = FlexibleAircraft.from_file()
-    for noise in (True, False):
-        plant = make_plant(PlantConfig(sensors=SensorConfig(noise=noise)), fa=fa)
-        plant.step()
-        plant.run(0.2)  # batch: the compiled chunks of periods
-        plant.close()
+    plant = make_plant(PlantConfig(sensors=SensorConfig(noise=True)), fa=fa)
+    plant.step()
+    plant.run(0.2)  # batch: the compiled chunks of periods
+    plant.close()
     report(f"  plant (step, batch): {time.monotonic() - t:.1f} s")
 
 
@@ -58,9 +60,9 @@ def warm_analyses(report) -> None:
 
 def warm_reference(report) -> None:
     """The reference commit's kernels of tests/test_speed_bit_identity.py (cached next to its extracted
-    tree): its flight's, in a subprocess of that tree, and the kernel test's in-process module, called
-    with the test's argument types.  ~45 s of one core on a clean clone; after the analyses, in their
-    process, it fills the second core while the plant's chain compiles on the first."""
+    tree): its flight's, in a subprocess of that tree (the test's flight script, cut to 0.02 s: the
+    same calls compile the same kernels; the 2 s the test flies took ~10 s of CPU more), and the kernel
+    test's in-process module, called with the test's argument types."""
     import sys
     import tempfile
     from pathlib import Path
@@ -76,7 +78,7 @@ def warm_reference(report) -> None:
         report("  reference kernels: no reference commit here")
         return
     with tempfile.TemporaryDirectory(prefix="hale-sitl-warm-reference-") as folder:
-        bit.fly_reference(tree, Path(folder) / "log")
+        bit.fly_reference(tree, Path(folder) / "log", flight_s=0.02)
     old = bit.reference_dynamics()
     sys.modules[old.__name__] = old
     ko = old.compiled()
@@ -90,15 +92,19 @@ def warm_reference(report) -> None:
     report(f"  reference kernels: {time.monotonic() - t:.1f} s")
 
 
-def warm_analyses_then_reference(report) -> None:
-    warm_analyses(report)
+def warm_reference_then_analyses(report) -> None:
     warm_reference(report)
+    warm_analyses(report)
 
 
-PARTS = {"plant": warm_plant, "analyses": warm_analyses_then_reference}
-"""Two chains of kernels, compiled in two processes at once (the plant's is the longer: ~75 s of one core
-on a clean clone here, the analyses' ~30 s, followed by the reference commit's ~45 s); the kernel
-functions both call are compiled by both."""
+PARTS = {"plant": warm_plant, "reference": warm_reference_then_analyses}
+"""Two chains of kernels, compiled in two processes at once, no kernel function in both chains's own
+work: the plant's (this tree's dynamics kernel and the compiled period: ~75 s of one core on a clean
+clone, measured with a numba compile-event listener: run_periods 19 s, step_period 13 s, its typed
+list 7 s, the dynamics functions ~30 s), and the reference commit's (~50 s, in files of their own)
+followed by the analyses' (~13 s: the rhs variants and the flutter search; by then the plant's chain
+has cached the dynamics functions they share, which they load instead of compiling them a second
+time, as they did when the analyses came first)."""
 
 
 def main(argv) -> int:
@@ -113,7 +119,7 @@ def main(argv) -> int:
         else:
             import subprocess
 
-            other = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--part", "analyses"],
+            other = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--part", "reference"],
                                      stdin=subprocess.DEVNULL)
             try:
                 warm_plant(report)
