@@ -16,8 +16,16 @@ tests compile what they need themselves, as before).
 from __future__ import annotations
 
 import os
+import resource
 import sys
 import time
+
+
+def cpu_s() -> float:
+    """CPU seconds of this process and of its finished subprocesses (on a shared machine the wall
+    time says more about the load than about the compile)."""
+    own, sub = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + sub.ru_utime + sub.ru_stime
 
 
 def warm_plant(report) -> None:
@@ -29,13 +37,13 @@ def warm_plant(report) -> None:
     from hale_sitl.runtime.plant import PlantConfig, make_plant
     from hale_sitl.sensors.models import SensorConfig
 
-    t = time.monotonic()
+    t, c = time.monotonic(), cpu_s()
     fa = FlexibleAircraft.from_file()
     plant = make_plant(PlantConfig(sensors=SensorConfig(noise=True)), fa=fa)
     plant.step()
     plant.run(0.2)  # batch: the compiled chunks of periods
     plant.close()
-    report(f"  plant (step, batch): {time.monotonic() - t:.1f} s")
+    report(f"  plant (step, batch): {time.monotonic() - t:.1f} s ({cpu_s() - c:.1f} s CPU)")
 
 
 def warm_analyses(report) -> None:
@@ -48,14 +56,14 @@ def warm_analyses(report) -> None:
     from hale_sitl.model import dynamics
     from hale_sitl.model.model import FlexibleAircraft
 
-    t = time.monotonic()
+    t, c = time.monotonic(), cpu_s()
     fa = FlexibleAircraft.from_file()
     for model in ("complete", "restrained"):
         flutter.FlutterProblem(fa, 18000.0, model).evaluate(30.0)
     env = environment_vector(18000.0)
     tr = trim.trim_complete(fa, 50.0, env)
     dynamics.compiled().rhs(0.0, np.asarray(tr.x0, dtype=float), np.asarray(tr.u0, dtype=float), env, fa.tensors)
-    report(f"  analyses (flutter, rhs): {time.monotonic() - t:.1f} s")
+    report(f"  analyses (flutter, rhs): {time.monotonic() - t:.1f} s ({cpu_s() - c:.1f} s CPU)")
 
 
 def warm_reference(report) -> None:
@@ -72,7 +80,7 @@ def warm_reference(report) -> None:
 
     from hale_sitl.runtime.plant import PlantConfig, make_plant
 
-    t = time.monotonic()
+    t, c = time.monotonic(), cpu_s()
     tree = bit.reference_tree()
     if tree is None:
         report("  reference kernels: no reference commit here")
@@ -89,7 +97,7 @@ def warm_reference(report) -> None:
         ko.auxiliary(0.0, x, u, env, mt)
         ko.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2)
     plant.close()
-    report(f"  reference kernels: {time.monotonic() - t:.1f} s")
+    report(f"  reference kernels: {time.monotonic() - t:.1f} s ({cpu_s() - c:.1f} s CPU)")
 
 
 def warm_reference_then_analyses(report) -> None:
@@ -111,7 +119,7 @@ def main(argv) -> int:
     done = argv[argv.index("--done") + 1] if "--done" in argv else None
     part = argv[argv.index("--part") + 1] if "--part" in argv else None
     report = lambda line: print(line, flush=True)  # noqa: E731
-    t0 = time.monotonic()
+    t0, c0 = time.monotonic(), cpu_s()
     status = 0
     try:
         if part is not None:
@@ -125,7 +133,8 @@ def main(argv) -> int:
                 warm_plant(report)
             finally:
                 status = other.wait()
-            report(f"numba kernels ready in {time.monotonic() - t0:.1f} s" + ("" if status == 0 else " (a part failed)"))
+            report(f"numba kernels ready in {time.monotonic() - t0:.1f} s ({cpu_s() - c0:.1f} s CPU in all, load "
+                   f"{os.getloadavg()[0]:.1f})" + ("" if status == 0 else " (a part failed)"))
     except Exception as e:  # the tests compile what they need themselves
         print(f"warm_kernels: {type(e).__name__}: {e}", flush=True)
         status = 1
