@@ -76,9 +76,14 @@ def warm_reference(report) -> None:
     from pathlib import Path
 
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    from types import SimpleNamespace
+
+    import numpy as np
+
     from tests import test_speed_bit_identity as bit
 
-    from hale_sitl.runtime.plant import PlantConfig, make_plant
+    from hale_sitl.environment.atmosphere import environment_vector
+    from hale_sitl.model.model import FlexibleAircraft
 
     t, c = time.monotonic(), cpu_s()
     tree = bit.reference_tree()
@@ -90,13 +95,20 @@ def warm_reference(report) -> None:
     old = bit.reference_dynamics()
     sys.modules[old.__name__] = old
     ko = old.compiled()
-    plant = make_plant(PlantConfig())
-    mt = plant.fa.tensors
-    for x, u, env in bit.kernel_cases(plant, 2):
-        ko.rhs(0.0, x, u, env, mt)
-        ko.auxiliary(0.0, x, u, env, mt)
-        ko.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2)
-    plant.close()
+    # The test's argument types without the test's plant: building one here compiled this tree's
+    # one-period kernel a second time, in this process, while the plant's part compiled it in the other.
+    # Only the types matter to the compile; values that make a kernel raise still leave it compiled.
+    fa = FlexibleAircraft.from_file()
+    stand_in = SimpleNamespace(x=np.full(fa.layout.n_state, 0.01), actuators=SimpleNamespace(u=np.full(7, 0.1)),
+                               env=environment_vector(18000.0), fa=fa)
+    mt = fa.tensors
+    for x, u, env in bit.kernel_cases(stand_in, 2):
+        for call in (lambda: ko.rhs(0.0, x, u, env, mt), lambda: ko.auxiliary(0.0, x, u, env, mt),
+                     lambda: ko.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2)):
+            try:
+                call()
+            except (ArithmeticError, ValueError, np.linalg.LinAlgError):
+                pass
     report(f"  reference kernels: {time.monotonic() - t:.1f} s ({cpu_s() - c:.1f} s CPU)")
 
 
