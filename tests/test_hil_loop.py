@@ -46,8 +46,12 @@ ORDER_CODES = {"HIL_GPS": 1, "HIL_STATE_QUATERNION": 2, "DEBUG_FLOAT_ARRAY": 3, 
 
 
 # ------------------------------------------------------------------ client
-def px4_client(url, out_path, trim, duration_s, doublet=False, bad_packets=False, max_wall_s=120.0, requests=()):
+def px4_client(url, out_path, trim, duration_s, doublet=False, bad_packets=False, max_wall_s=600.0, requests=()):
     """PX4-simulator-like autopilot stand-in (runs in a child process).
+
+    ``max_wall_s`` only bounds a run that keeps going (a silent plant ends it after 3 s): the 60 s
+    flight reached only t = 42 s in 120 s of wall time at load ~10 on the two shared cores; the client stopped
+    there and every test of the flight errored (LinkLostError, 30 s later).
 
     ``requests``: (t_s, message id, interval us) -- a SET_MESSAGE_INTERVAL sent
     on receiving the HIL_SENSOR of time t_s, before answering it.  Records
