@@ -39,7 +39,9 @@ def coupled_gains(tmp_path_factory):
     return path
 
 
-def fly(gains, log_dir, *extra, timeout_s=240.0):
+def fly(gains, log_dir, *extra, timeout_s=900.0):
+    """`hale-sitl fly --fast` to its end; ``timeout_s`` only bounds a hung run (a 40 s flight took 150 s
+    of wall time at load ~10 on the two shared cores, 240 s was the bound before)."""
     cmd = [sys.executable, "-m", "hale_sitl.cli", "fly", "--fast", "--gains", str(gains), "--log-dir", str(log_dir),
            *extra]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, stdin=subprocess.DEVNULL)
