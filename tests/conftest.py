@@ -155,26 +155,33 @@ def trim50(fa):
 
 # ------------------------------------------------------------------ order on two workers
 LONGEST_FIRST = (
-    "group:campaign_serial",  # the serial reference, then a LocalCluster and a scheduler campaign: ~90 s
-    "group:replay_library",  # the bundled scenario library, short versions: ~75 s
-    "test_fly.py::test_mavproxy_names_the_mode",
-    "test_fly.py::test_mavproxy_three_waypoint_mission",
-    "test_fly.py::test_mavsdk_sees_home",
+    "group:replay_library",  # the bundled scenario library, short versions: ~120 s of CPU (load 10)
+    "group:campaign_serial",  # the serial reference, then a LocalCluster and a scheduler campaign: ~95 s
+    "test_fly.py::test_mavproxy_three_waypoint_mission",  # ~165 s of simulation at 8x real time: ~95 s
+    "test_fly.py::test_mavproxy_names_the_mode",  # ~135 s at 8x: ~90 s
+    "test_fly.py::test_mavsdk_sees_home",  # ~120 s at 8x: ~45 s
     "test_fly.py::test_paper_sideslip_recovers_on_sensors_alone",
-    "group:hil_loop_flight",
+    "test_fly.py::test_paper_sideslip_full_feedback",
     "test_replay.py::test_a_mission_is_uploaded",
+    "group:hil_loop_flight",
     "test_campaign.py::test_resume_after_a_killed_campaign",
+    "test_estimation.py::test_estimated_flight",
     "group:speed_equivalence_recorded",
     "test_fly.py::",
-    "test_estimation.py::test_estimated_flight",
+    "test_replay.py::test_setpoints",
+    "test_estimation.py::test_stuck",
+    "test_autopilot_control.py::test_altitude_change",
+    "test_autopilot_control.py::test_speed_change",
     "test_flutter.py::test_critical_real_part",
     "test_flutter.py::test_restrained_uniform_wing",
     "test_batch_loop.py::test_batch_with_nothing",
-    "test_replay.py::test_setpoints",
-    "test_estimation.py::test_stuck",
+    "test_long_run_logs.py::",  # were among the last in the files' order: a ~25 s test at the end
+    "test_gain_schedule.py::test_cli_design_speeds",
 )
 """Work units (a test, or an ``xdist_group`` whose tests share a module fixture) sent to the two xdist
-workers first, longest first (wall times of a suite run on the shared 2-core machine): the longest
+workers first, longest first (CPU seconds of each, process and subprocesses, from a suite run at load
+~10 on the shared 2-core machine, where wall times said more about the load; the flights paced at 8x
+real time take at least their simulated time / 8 whatever the CPU): the longest
 processing time first is what keeps both workers busy to the end; run last, one long flight kept one
 worker busy while the other had nothing left.  Everything else follows in the files' order.  Only the
 order changes, and only under xdist (the workers collect; xdist's reordering by group size is turned
