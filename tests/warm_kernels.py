@@ -118,13 +118,18 @@ def warm_reference_then_analyses(report) -> None:
 
 
 PARTS = {"plant": warm_plant, "reference": warm_reference_then_analyses}
-"""Two chains of kernels, compiled in two processes at once, no kernel function in both chains's own
-work: the plant's (this tree's dynamics kernel and the compiled period: ~75 s of one core on a clean
-clone, measured with a numba compile-event listener: run_periods 19 s, step_period 13 s, its typed
-list 7 s, the dynamics functions ~30 s), and the reference commit's (~50 s, in files of their own)
-followed by the analyses' (~13 s: the rhs variants and the flutter search; by then the plant's chain
-has cached the dynamics functions they share, which they load instead of compiling them a second
-time, as they did when the analyses came first)."""
+"""Two chains of kernels, compiled in two processes at once (CPU seconds on a clean clone at load ~10,
+measured with a numba compile-event listener and in the report lines): the plant's, ~75 s (this tree's
+dynamics functions ~30 s, then ``run_periods`` 19 s, ``step_period`` 13 s and its typed list 7 s: the
+compiled period is inlined into both), and the reference commit's, ~59 s (its flight's kernels and the
+kernel test's in-process copy of its dynamics.py, a second compile of the same source under another
+file name), followed by the analyses', ~14 s (the rhs variants and the flutter search, which by then
+load the dynamics functions the plant's chain has cached).  Side by side on two fresh clones: 151 s of
+CPU and 427 s of wall against 152 s and 441 s for the order before (analyses first): the split was
+already even; what bounds the warm-up is the plant's chain, one process's serial compile.  Both chains
+compile the shared dynamics functions with the same argument types only (numba's cache index of a
+function is rewritten whole by whichever process saves last: two processes adding different
+signatures of one function at once could pair an index entry with the other's data file)."""
 
 
 def main(argv) -> int:
