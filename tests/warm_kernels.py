@@ -16,24 +16,34 @@ tests compile what they need themselves, as before).
 from __future__ import annotations
 
 import os
+import resource
 import sys
 import time
 
 
+def cpu_s() -> float:
+    """CPU seconds of this process and of its finished subprocesses (on a shared machine the wall
+    time says more about the load than about the compile)."""
+    own, sub = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + sub.ru_utime + sub.ru_stime
+
+
 def warm_plant(report) -> None:
-    """The plant's one-period kernel (built with the plant) and its batch chunks, noise on and off."""
+    """The plant's one-period kernel (built with the plant) and its batch chunks.  One plant, noise on:
+    the noise switch is an argument of the kernels, not a type, so a plant without noise compiles
+    nothing more (measured: every kernel function has one signature; the second plant the warm-up
+    built cost ~1 s of CPU and compiled nothing)."""
     from hale_sitl.model.model import FlexibleAircraft
     from hale_sitl.runtime.plant import PlantConfig, make_plant
     from hale_sitl.sensors.models import SensorConfig
 
-    t = time.monotonic()
+    t, c = time.monotonic(), cpu_s()
     fa = FlexibleAircraft.from_file()
-    for noise in (True, False):
-        plant = make_plant(PlantConfig(sensors=SensorConfig(noise=noise)), fa=fa)
-        plant.step()
-        plant.run(0.2)  # batch: the compiled chunks of periods
-        plant.close()
-    report(f"  plant (step, batch): {time.monotonic() - t:.1f} s")
+    plant = make_plant(PlantConfig(sensors=SensorConfig(noise=True)), fa=fa)
+    plant.step()
+    plant.run(0.2)  # batch: the compiled chunks of periods
+    plant.close()
+    report(f"  plant (step, batch): {time.monotonic() - t:.1f} s ({cpu_s() - c:.1f} s CPU)")
 
 
 def warm_analyses(report) -> None:
@@ -46,66 +56,87 @@ def warm_analyses(report) -> None:
     from hale_sitl.model import dynamics
     from hale_sitl.model.model import FlexibleAircraft
 
-    t = time.monotonic()
+    t, c = time.monotonic(), cpu_s()
     fa = FlexibleAircraft.from_file()
     for model in ("complete", "restrained"):
         flutter.FlutterProblem(fa, 18000.0, model).evaluate(30.0)
     env = environment_vector(18000.0)
     tr = trim.trim_complete(fa, 50.0, env)
     dynamics.compiled().rhs(0.0, np.asarray(tr.x0, dtype=float), np.asarray(tr.u0, dtype=float), env, fa.tensors)
-    report(f"  analyses (flutter, rhs): {time.monotonic() - t:.1f} s")
+    report(f"  analyses (flutter, rhs): {time.monotonic() - t:.1f} s ({cpu_s() - c:.1f} s CPU)")
 
 
 def warm_reference(report) -> None:
     """The reference commit's kernels of tests/test_speed_bit_identity.py (cached next to its extracted
-    tree): its flight's, in a subprocess of that tree, and the kernel test's in-process module, called
-    with the test's argument types.  ~45 s of one core on a clean clone; after the analyses, in their
-    process, it fills the second core while the plant's chain compiles on the first."""
+    tree): its flight's, in a subprocess of that tree (the test's flight script, cut to 0.02 s: the
+    same calls compile the same kernels; the 2 s the test flies took ~10 s of CPU more), and the kernel
+    test's in-process module, called with the test's argument types."""
     import sys
     import tempfile
     from pathlib import Path
 
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    from types import SimpleNamespace
+
+    import numpy as np
+
     from tests import test_speed_bit_identity as bit
 
-    from hale_sitl.runtime.plant import PlantConfig, make_plant
+    from hale_sitl.environment.atmosphere import environment_vector
+    from hale_sitl.model.model import FlexibleAircraft
 
-    t = time.monotonic()
+    t, c = time.monotonic(), cpu_s()
     tree = bit.reference_tree()
     if tree is None:
         report("  reference kernels: no reference commit here")
         return
     with tempfile.TemporaryDirectory(prefix="hale-sitl-warm-reference-") as folder:
-        bit.fly_reference(tree, Path(folder) / "log")
+        bit.fly_reference(tree, Path(folder) / "log", flight_s=0.02)
     old = bit.reference_dynamics()
     sys.modules[old.__name__] = old
     ko = old.compiled()
-    plant = make_plant(PlantConfig())
-    mt = plant.fa.tensors
-    for x, u, env in bit.kernel_cases(plant, 2):
-        ko.rhs(0.0, x, u, env, mt)
-        ko.auxiliary(0.0, x, u, env, mt)
-        ko.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2)
-    plant.close()
-    report(f"  reference kernels: {time.monotonic() - t:.1f} s")
+    # The test's argument types without the test's plant: building one here compiled this tree's
+    # one-period kernel a second time, in this process, while the plant's part compiled it in the other.
+    # Only the types matter to the compile; values that make a kernel raise still leave it compiled.
+    fa = FlexibleAircraft.from_file()
+    stand_in = SimpleNamespace(x=np.full(fa.layout.n_state, 0.01), actuators=SimpleNamespace(u=np.full(7, 0.1)),
+                               env=environment_vector(18000.0), fa=fa)
+    mt = fa.tensors
+    for x, u, env in bit.kernel_cases(stand_in, 2):
+        for call in (lambda: ko.rhs(0.0, x, u, env, mt), lambda: ko.auxiliary(0.0, x, u, env, mt),
+                     lambda: ko.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2)):
+            try:
+                call()
+            except (ArithmeticError, ValueError, np.linalg.LinAlgError):
+                pass
+    report(f"  reference kernels: {time.monotonic() - t:.1f} s ({cpu_s() - c:.1f} s CPU)")
 
 
-def warm_analyses_then_reference(report) -> None:
-    warm_analyses(report)
+def warm_reference_then_analyses(report) -> None:
     warm_reference(report)
+    warm_analyses(report)
 
 
-PARTS = {"plant": warm_plant, "analyses": warm_analyses_then_reference}
-"""Two chains of kernels, compiled in two processes at once (the plant's is the longer: ~75 s of one core
-on a clean clone here, the analyses' ~30 s, followed by the reference commit's ~45 s); the kernel
-functions both call are compiled by both."""
+PARTS = {"plant": warm_plant, "reference": warm_reference_then_analyses}
+"""Two chains of kernels, compiled in two processes at once (CPU seconds on a clean clone at load ~10,
+measured with a numba compile-event listener and in the report lines): the plant's, ~75 s (this tree's
+dynamics functions ~30 s, then ``run_periods`` 19 s, ``step_period`` 13 s and its typed list 7 s: the
+compiled period is inlined into both), and the reference commit's, ~59 s (its flight's kernels and the
+kernel test's in-process copy of its dynamics.py, a second compile of the same source under another
+file name), followed by the analyses', ~14 s (the rhs variants and the flutter search, which by then
+load the dynamics functions the plant's chain has cached).  Side by side on two fresh clones: 151 s of
+CPU and 427 s of wall against 152 s and 441 s for the order before (analyses first): the split was
+already even; what bounds the warm-up is the plant's chain, one process's serial compile.  Both chains
+compile the shared dynamics functions with the same argument types only (numba's cache index of a
+function is rewritten whole by whichever process saves last: two processes adding different
+signatures of one function at once could pair an index entry with the other's data file)."""
 
 
 def main(argv) -> int:
     done = argv[argv.index("--done") + 1] if "--done" in argv else None
     part = argv[argv.index("--part") + 1] if "--part" in argv else None
     report = lambda line: print(line, flush=True)  # noqa: E731
-    t0 = time.monotonic()
+    t0, c0 = time.monotonic(), cpu_s()
     status = 0
     try:
         if part is not None:
@@ -113,13 +144,14 @@ def main(argv) -> int:
         else:
             import subprocess
 
-            other = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--part", "analyses"],
+            other = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--part", "reference"],
                                      stdin=subprocess.DEVNULL)
             try:
                 warm_plant(report)
             finally:
                 status = other.wait()
-            report(f"numba kernels ready in {time.monotonic() - t0:.1f} s" + ("" if status == 0 else " (a part failed)"))
+            report(f"numba kernels ready in {time.monotonic() - t0:.1f} s ({cpu_s() - c0:.1f} s CPU in all, load "
+                   f"{os.getloadavg()[0]:.1f})" + ("" if status == 0 else " (a part failed)"))
     except Exception as e:  # the tests compile what they need themselves
         print(f"warm_kernels: {type(e).__name__}: {e}", flush=True)
         status = 1
