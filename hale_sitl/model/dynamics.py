@@ -333,9 +333,12 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
 
     Aerodynamic strips (Eqs. 13-21), the eight engines and gravity (Eq. 22).
     Explicit loops over the loaded points, compiled by numba without temporaries (the hot path of
-    the plant), in three passes over the strips so that the processor overlaps many strips' long
-    dependency chains (the inflow, then arctan, then the forces): every strip's arithmetic and
-    the order of the sums over the points are those of one loop, the numbers are the same.
+    the plant).  The loops over the points run innermost on the transposed tensors (``mt.UbT``,
+    ``mt.CT``, ...) and on scratch rows indexed by the point, so that the compiler does several
+    points per vector instruction: the inflow, then arctan (libm, one point at a time), then each
+    point's force and moment terms, then the sums over the points in their order.  Every point's
+    arithmetic and the order of every sum are those of one loop over the points, the numbers are
+    the same.
     """
     ns = mt.n_strips
     n_pts = mt.rx.shape[0]
@@ -350,102 +353,120 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     va2 = v_b[2] - (C[2, 0] * env[3] + C[2, 1] * env[4] + C[2, 2] * env[5])
     beta_c = 1.0 / np.sqrt(1.0 - (va0 * va0 + va1 * va1 + va2 * va2) / (a_sound * a_sound))  # compressibility
     per_point = env.shape[0] >= ENV_POINT_WIND + 3 * ns  # a wind for every aerodynamic point
-    # one array for the results F, M, Q, Theta (zeros) and the per-strip intermediates of the
-    # passes (deformed z of the point, forward and normal inflow components, |v_bar|^2, the angle
-    # of attack): one allocation
-    base = np.full(6 + nq + nt + 5 * ns, zero)
+    # one array for the results F, M, Q, Theta (zeros) and the scratch rows of the passes, one row
+    # per quantity, indexed by the point: one allocation
+    base = np.full(6 + nq + nt + 21 * n_pts, zero)
     F, M, Q, Th = base[0:3], base[3:6], base[6:6 + nq], base[6 + nq:6 + nq + nt]
-    o = 6 + nq + nt
-    w_rz, w_b, w_an = base[o:o + ns], base[o + ns:o + 2 * ns], base[o + 2 * ns:o + 3 * ns]
-    w_u2, w_alpha = base[o + 3 * ns:o + 4 * ns], base[o + 4 * ns:o + 5 * ns]
-    # the tensors as local arrays, indexed by (point, component) in the loops: no row views
-    Cx, Cy, Cz, Ub, Pt = mt.Cx, mt.Cy, mt.Cz, mt.Ub, mt.Pt
-    fwd, nrm, hinge, G_ctrl = mt.fwd, mt.nrm, mt.hinge, mt.G_ctrl
+    w = base[6 + nq + nt:].reshape(21, n_pts)
+    CT, UbT, PtT = mt.CT, mt.UbT, mt.PtT
+    fwd, nrm, hinge, G_ctrl = mt.fwdT, mt.nrmT, mt.hingeT, mt.G_ctrlT
+    rxs, rys, rzs = mt.rx, mt.ry, mt.rz
     om0, om1, om2 = omega_b[0], omega_b[1], omega_b[2]
-    for k in range(ns):
-        # --- pass 1: the inflow of every aerodynamic strip at its quarter chord
-        w_el = zero
-        wdot = zero
-        for j in range(nq):
-            w_el += Ub[k, j] * qb[j]
-            wdot += Ub[k, j] * sb[j]
-        rx, ry, rz0 = mt.rx[k], mt.ry[k], mt.rz[k]
-        rz = rz0 + w_el  # r + U q: bending moves the point along z_i
-        psi = zero
-        psidot = zero
-        for j in range(nt):
-            psi += Pt[k, j] * xi[j]
-            psidot += Pt[k, j] * eta[j]
-        if per_point:  # the wind at this strip's own point: v - C w_k (same operations as va)
+    # --- pass 1: the inflow of every aerodynamic strip at its quarter chord (and the bending of
+    # every point): the modal sums over j for all points side by side, each in the order of j
+    w_el, wdot, psi, psidot = w[0], w[1], w[2], w[3]  # U q, U s, Psi xi, Psi eta
+    for j in range(nq):
+        qj, sj = qb[j], sb[j]
+        for k in range(n_pts):
+            w_el[k] += UbT[j, k] * qj
+            wdot[k] += UbT[j, k] * sj
+    for j in range(nt):
+        xj, ej = xi[j], eta[j]
+        for k in range(ns):
+            psi[k] += PtT[j, k] * xj
+            psidot[k] += PtT[j, k] * ej
+    wa0, wa1, wa2 = w[4], w[5], w[6]  # air velocity at the strip, body axes: v - C w_k (as va)
+    if per_point:
+        for k in range(ns):
             e = ENV_POINT_WIND + 3 * k
-            wa0 = v_b[0] - (C[0, 0] * env[e] + C[0, 1] * env[e + 1] + C[0, 2] * env[e + 2])
-            wa1 = v_b[1] - (C[1, 0] * env[e] + C[1, 1] * env[e + 1] + C[1, 2] * env[e + 2])
-            wa2 = v_b[2] - (C[2, 0] * env[e] + C[2, 1] * env[e + 1] + C[2, 2] * env[e + 2])
-        else:
-            wa0, wa1, wa2 = va0, va1, va2
-        # rows of C_i (component axes from body axes): Cx[k], Cy[k], Cz[k]
-        vx = Cx[k, 0] * wa0 + Cx[k, 1] * wa1 + Cx[k, 2] * wa2
-        vy = Cy[k, 0] * wa0 + Cy[k, 1] * wa1 + Cy[k, 2] * wa2
-        vz = Cz[k, 0] * wa0 + Cz[k, 1] * wa1 + Cz[k, 2] * wa2
-        wx = Cx[k, 0] * om0 + Cx[k, 1] * om1 + Cx[k, 2] * om2
-        wy = Cy[k, 0] * om0 + Cy[k, 1] * om1 + Cy[k, 2] * om2
-        wz = Cz[k, 0] * om0 + Cz[k, 1] * om1 + Cz[k, 2] * om2
+            wa0[k] = v_b[0] - (C[0, 0] * env[e] + C[0, 1] * env[e + 1] + C[0, 2] * env[e + 2])
+            wa1[k] = v_b[1] - (C[1, 0] * env[e] + C[1, 1] * env[e + 1] + C[1, 2] * env[e + 2])
+            wa2[k] = v_b[2] - (C[2, 0] * env[e] + C[2, 1] * env[e + 1] + C[2, 2] * env[e + 2])
+    else:
+        for k in range(ns):
+            wa0[k], wa1[k], wa2[k] = va0, va1, va2
+    w_rz, w_b, w_an, w_u2, w_alpha = w[7], w[8], w[9], w[10], w[11]
+    for k in range(ns):
+        rx, ry, rz0 = rxs[k], rys[k], rzs[k]
+        rz = rz0 + w_el[k]  # r + U q: bending moves the point along z_i
+        pd = psidot[k]
+        a0, a1, a2 = wa0[k], wa1[k], wa2[k]
+        # rows of C_i (component axes from body axes)
+        vx = CT[0, 0, k] * a0 + CT[0, 1, k] * a1 + CT[0, 2, k] * a2
+        vy = CT[1, 0, k] * a0 + CT[1, 1, k] * a1 + CT[1, 2, k] * a2
+        vz = CT[2, 0, k] * a0 + CT[2, 1, k] * a1 + CT[2, 2, k] * a2
+        wx = CT[0, 0, k] * om0 + CT[0, 1, k] * om1 + CT[0, 2, k] * om2
+        wy = CT[1, 0, k] * om0 + CT[1, 1, k] * om1 + CT[1, 2, k] * om2
+        wz = CT[2, 0, k] * om0 + CT[2, 1, k] * om1 + CT[2, 2, k] * om2
         # v_bar = C_i v + (C_i omega) x (r + u) + U s + (e_y x r) Psi eta, Eq. (5)
-        ux = vx + wy * rz - wz * ry + psidot * rz0
+        ux = vx + wy * rz - wz * ry + pd * rz0
         uy = vy + wz * rx - wx * rz
-        uz = vz + wx * ry - wy * rx + wdot - psidot * rx
+        uz = vz + wx * ry - wy * rx + wdot[k] - pd * rx
         w_rz[k] = rz
-        w_b[k] = fwd[k, 0] * ux + fwd[k, 1] * uy + fwd[k, 2] * uz  # forward component
-        w_an[k] = -(nrm[k, 0] * ux + nrm[k, 1] * uy + nrm[k, 2] * uz)  # flow from the lift side
+        w_b[k] = fwd[0, k] * ux + fwd[1, k] * uy + fwd[2, k] * uz  # forward component
+        w_an[k] = -(nrm[0, k] * ux + nrm[1, k] * uy + nrm[2, k] * uz)  # flow from the lift side
         w_u2[k] = ux * ux + uy * uy + uz * uz
-        w_alpha[k] = mt.twist_sign[k] * psi
-    for k in range(ns):  # --- pass 2: the local angle of attack, Eqs. (14), (17), (19), (21)
-        w_alpha[k] = np.arctan(w_an[k] / w_b[k]) + w_alpha[k]
+        w_alpha[k] = mt.twist_sign[k] * psi[k]
+    # --- pass 2: the local angle of attack, Eqs. (14), (17), (19), (21) (libm, point by point)
+    sa_, ca_ = w[12], w[13]
+    paper = mt.aero_paper
+    for k in range(ns):
+        alpha = np.arctan(w_an[k] / w_b[k]) + w_alpha[k]
+        w_alpha[k] = alpha
+        if paper:
+            sa_[k], ca_[k] = np.sin(alpha), np.cos(alpha)
+    # --- pass 3: every point's force f and moment m in component axes, then its terms of Eq. (12)
+    fx_, fy_, fz_ = w[14], w[15], w[16]
+    mcx_, mcy_, mcz_, ty_ = w[17], w[18], w[19], w[20]  # (r + u) x f + m; Theta's (r x f + m)_y
+    for k in range(ns):
+        b, an, alpha = w_b[k], w_an[k], w_alpha[k]
+        qcw = 0.5 * rho * w_u2[k] * mt.chord[k] * mt.width[k]
+        CL = (beta_c * (mt.CL0[k] + mt.CLa[k] * alpha) + G_ctrl[0, k] * u[4] + G_ctrl[1, k] * u[5]
+              + G_ctrl[2, k] * u[6])
+        lift = qcw * CL  # Eqs. (15), (17), (19), (21)
+        drag = qcw * (mt.CD0[k] + mt.CDa[k] * alpha)
+        if paper:  # Eqs. (13), (16), (18), (20) as written: force axes rotated by alpha, twist included
+            sa, ca = sa_[k], ca_[k]
+            cf = lift * sa - drag * ca
+            cn = lift * ca + drag * sa
+        else:  # lift perpendicular, drag parallel to the local in-plane inflow (b, an)
+            vp = np.sqrt(an * an + b * b)
+            cf = (lift * an - drag * b) / vp  # along fwd
+            cn = (lift * b + drag * an) / vp  # along nrm
+        fx = cf * fwd[0, k] + cn * nrm[0, k]
+        fy = cf * fwd[1, k] + cn * nrm[1, k]
+        fz = cf * fwd[2, k] + cn * nrm[2, k]
+        mac = qcw * mt.chord[k] * mt.Cm[k]  # section moment about the nose-up axis
+        mx, my, mz = mac * hinge[0, k], mac * hinge[1, k], mac * hinge[2, k]
+        rx, ry, rz0, rz = rxs[k], rys[k], rzs[k], w_rz[k]
+        fx_[k], fy_[k], fz_[k] = fx, fy, fz
+        mcx_[k] = ry * fz - rz * fy + mx
+        mcy_[k] = rz * fx - rx * fz + my
+        mcz_[k] = rx * fy - ry * fx + mz
+        ty_[k] = rz0 * fx - rx * fz + my  # Theta uses the undeformed r (Eq. 12)
+    for k in range(ns, n_pts):  # engines: thrust T_j along body x, i.e. C_i [T, 0, 0] in component axes
+        T = u[mt.engine_pair[k - ns]]
+        fx, fy, fz = T * CT[0, 0, k], T * CT[1, 0, k], T * CT[2, 0, k]
+        rx, ry, rz0 = rxs[k], rys[k], rzs[k]
+        rz = rz0 + w_el[k]
+        fx_[k], fy_[k], fz_[k] = fx, fy, fz
+        mcx_[k] = ry * fz - rz * fy + zero
+        mcy_[k] = rz * fx - rx * fz + zero
+        mcz_[k] = rx * fy - ry * fx + zero
+        ty_[k] = rz0 * fx - rx * fz + zero
+    # Eq. (12), summed in the order of the points: F += C_i^T f, M += C_i^T ((r + u) x f + m),
+    # Q += U^T f_z, Theta += Psi^T (r x f + m)_y
     for k in range(n_pts):
-        # --- pass 3: the forces of every point, summed in the order of the points
-        rx, ry, rz0 = mt.rx[k], mt.ry[k], mt.rz[k]
-        if k < ns:
-            rz = w_rz[k]
-            b, an, alpha = w_b[k], w_an[k], w_alpha[k]
-            qcw = 0.5 * rho * w_u2[k] * mt.chord[k] * mt.width[k]
-            CL = (beta_c * (mt.CL0[k] + mt.CLa[k] * alpha) + G_ctrl[k, 0] * u[4] + G_ctrl[k, 1] * u[5]
-                  + G_ctrl[k, 2] * u[6])
-            lift = qcw * CL  # Eqs. (15), (17), (19), (21)
-            drag = qcw * (mt.CD0[k] + mt.CDa[k] * alpha)
-            if mt.aero_paper:  # Eqs. (13), (16), (18), (20) as written: force axes rotated by alpha, twist included
-                sa, ca = np.sin(alpha), np.cos(alpha)
-                cf = lift * sa - drag * ca
-                cn = lift * ca + drag * sa
-            else:  # lift perpendicular, drag parallel to the local in-plane inflow (b, an)
-                vp = np.sqrt(an * an + b * b)
-                cf = (lift * an - drag * b) / vp  # along fwd
-                cn = (lift * b + drag * an) / vp  # along nrm
-            fx = cf * fwd[k, 0] + cn * nrm[k, 0]
-            fy = cf * fwd[k, 1] + cn * nrm[k, 1]
-            fz = cf * fwd[k, 2] + cn * nrm[k, 2]
-            mac = qcw * mt.chord[k] * mt.Cm[k]  # section moment about the nose-up axis
-            mx, my, mz = mac * hinge[k, 0], mac * hinge[k, 1], mac * hinge[k, 2]
-        else:
-            # --- engine: thrust T_j along body x, i.e. C_i [T, 0, 0] in component axes
-            w_el = zero
-            for j in range(nq):
-                w_el += Ub[k, j] * qb[j]
-            rz = rz0 + w_el
-            T = u[mt.engine_pair[k - ns]]
-            fx, fy, fz = T * Cx[k, 0], T * Cy[k, 0], T * Cz[k, 0]
-            mx = my = mz = zero
-        # Eq. (12): F += C_i^T f, M += C_i^T ((r + u) x f + m), Q += U^T f_z, Theta += Psi^T (r x f + m)_y
-        mcx = ry * fz - rz * fy + mx
-        mcy = rz * fx - rx * fz + my
-        mcz = rx * fy - ry * fx + mz
+        fx, fy, fz = fx_[k], fy_[k], fz_[k]
+        mcx, mcy, mcz = mcx_[k], mcy_[k], mcz_[k]
         for i in range(3):
-            F[i] += Cx[k, i] * fx + Cy[k, i] * fy + Cz[k, i] * fz
-            M[i] += Cx[k, i] * mcx + Cy[k, i] * mcy + Cz[k, i] * mcz
+            F[i] += CT[0, i, k] * fx + CT[1, i, k] * fy + CT[2, i, k] * fz
+            M[i] += CT[0, i, k] * mcx + CT[1, i, k] * mcy + CT[2, i, k] * mcz
         for j in range(nq):
-            Q[j] += Ub[k, j] * fz
-        t_y = rz0 * fx - rx * fz + my  # Theta uses the undeformed r (Eq. 12)
+            Q[j] += UbT[j, k] * fz
+        t_y = ty_[k]
         for j in range(nt):
-            Th[j] += Pt[k, j] * t_y
+            Th[j] += PtT[j, k] * t_y
     # --- gravity, Eq. (22): g in body axes is the third column of C times g; in place, the
     # operations of F + m g_b, s = s0 + S1 q, M + s x g_b, Q + GQ g_b, Theta + GT g_b (the sums
     # of _matvec: from 0 + 0 x_0, left to right)

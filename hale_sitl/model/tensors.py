@@ -110,6 +110,15 @@ class ModelTensors(NamedTuple):
     aero_paper: int
     # the sums of dynamics.kinetic_gradient: Rq2 row j 2nb + k for every j <= k (in that order), then Rq1 row j
     kg_rows: np.ndarray  # (2nb (2nb + 1) / 2 + 2nb,) int
+    # the loaded points' arrays transposed (component first, point last, contiguous) for the loops of
+    # dynamics._loads that run over the points innermost (several points per vector instruction)
+    CT: np.ndarray  # (3, 3, N): CT[a, b, k] = C_i[a, b] of point k (Cx, Cy, Cz are CT[0], CT[1], CT[2] transposed)
+    UbT: np.ndarray  # (2nb, N) Ub.T
+    PtT: np.ndarray  # (2nt, N) Pt.T
+    fwdT: np.ndarray  # (3, N_s) fwd.T
+    nrmT: np.ndarray  # (3, N_s)
+    hingeT: np.ndarray  # (3, N_s)
+    G_ctrlT: np.ndarray  # (3, N_s)
 
 
 # ------------------------------------------------------------ quadrature
@@ -406,7 +415,17 @@ def build_tensors(ac: Aircraft, layout: StateLayout) -> ModelTensors:
         **_kernel_offsets(layout), **_constant_block_factor(M0, layout),
         aero_paper=int(ac.aero_model == "paper"),
         kg_rows=np.array([j * nq + k for j in range(nq) for k in range(j, nq)] + list(range(nq)), dtype=np.int64),
+        **_transposed(C_all, points, fwd, nrm, np.array([s["ctrl"] for s in strips]), nb, nt),
     )
+
+
+def _transposed(C_all, points, fwd, nrm, G_ctrl, nb, nt) -> dict:
+    """The point arrays of :class:`ModelTensors` with the point index last (``ModelTensors.CT`` ...)."""
+    T = lambda a: np.ascontiguousarray(np.asarray(a, float).T)  # noqa: E731
+    Ub = np.array([p[2] for p in points]).reshape(len(points), 2 * nb)
+    Pt = np.array([p[3] for p in points]).reshape(len(points), 2 * nt)
+    return dict(CT=np.ascontiguousarray(C_all.transpose(1, 2, 0)), UbT=T(Ub), PtT=T(Pt), fwdT=T(fwd), nrmT=T(nrm),
+                hingeT=T(np.cross(fwd, nrm)), G_ctrlT=T(G_ctrl))
 
 
 def _kernel_offsets(layout: StateLayout) -> dict:
