@@ -328,6 +328,39 @@ def kinetic_gradient(qb, V, mt):
     return g
 
 
+# the scratch rows of _loads, w[row, point]: the modal sums U q, U s, Psi xi, Psi eta; the air velocity
+# at the strip (body axes); the deformed z, forward and normal inflow, |v_bar|^2 (then the section
+# moment), the angle of attack, its sine and cosine; lift, drag and the force along fwd and nrm; each
+# point's terms of F, M, its f_z and its Theta moment
+_W_EL = 0
+_W_WDOT = 1
+_W_PSI = 2
+_W_PSIDOT = 3
+_W_WA0 = 4
+_W_WA1 = 5
+_W_WA2 = 6
+_W_RZ = 7
+_W_B = 8
+_W_AN = 9
+_W_U2 = 10
+_W_ALPHA = 11
+_W_SA = 12
+_W_CA = 13
+_W_LIFT = 14
+_W_DRAG = 15
+_W_CF = 16
+_W_CN = 17
+_W_TF0 = 18
+_W_TF1 = 19
+_W_TF2 = 20
+_W_TM0 = 21
+_W_TM1 = 22
+_W_TM2 = 23
+_W_FZ = 24
+_W_TY = 25
+_W_ROWS = 26
+
+
 def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     """Resultants F, M (body axes) and generalized forces Q, Theta, Eq. (12).
 
@@ -353,44 +386,45 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     va2 = v_b[2] - (C[2, 0] * env[3] + C[2, 1] * env[4] + C[2, 2] * env[5])
     beta_c = 1.0 / np.sqrt(1.0 - (va0 * va0 + va1 * va1 + va2 * va2) / (a_sound * a_sound))  # compressibility
     per_point = env.shape[0] >= ENV_POINT_WIND + 3 * ns  # a wind for every aerodynamic point
-    # one array for the results F, M, Q, Theta (zeros) and the scratch rows of the passes, one row
-    # per quantity, indexed by the point: one allocation
-    base = np.full(6 + nq + nt + 21 * n_pts, zero)
+    # one array for the results F, M, Q, Theta and the scratch rows of the passes, one row per
+    # quantity, indexed by the point: one allocation (only the modal sums' rows start from zero;
+    # every other row is written before it is read)
+    base = np.empty(6 + nq + nt + _W_ROWS * n_pts, type(zero))
     F, M, Q, Th = base[0:3], base[3:6], base[6:6 + nq], base[6 + nq:6 + nq + nt]
-    w = base[6 + nq + nt:].reshape(21, n_pts)
+    w = base[6 + nq + nt:].reshape(_W_ROWS, n_pts)
+    for k in range(n_pts):
+        w[_W_EL, k] = w[_W_WDOT, k] = w[_W_PSI, k] = w[_W_PSIDOT, k] = zero
     CT, UbT, PtT = mt.CT, mt.UbT, mt.PtT
     fwd, nrm, hinge, G_ctrl = mt.fwdT, mt.nrmT, mt.hingeT, mt.G_ctrlT
     rxs, rys, rzs = mt.rx, mt.ry, mt.rz
     om0, om1, om2 = omega_b[0], omega_b[1], omega_b[2]
+    u4, u5, u6 = u[4], u[5], u[6]
     # --- pass 1: the inflow of every aerodynamic strip at its quarter chord (and the bending of
     # every point): the modal sums over j for all points side by side, each in the order of j
-    w_el, wdot, psi, psidot = w[0], w[1], w[2], w[3]  # U q, U s, Psi xi, Psi eta
     for j in range(nq):
         qj, sj = qb[j], sb[j]
         for k in range(n_pts):
-            w_el[k] += UbT[j, k] * qj
-            wdot[k] += UbT[j, k] * sj
+            w[_W_EL, k] += UbT[j, k] * qj
+            w[_W_WDOT, k] += UbT[j, k] * sj
     for j in range(nt):
         xj, ej = xi[j], eta[j]
         for k in range(ns):
-            psi[k] += PtT[j, k] * xj
-            psidot[k] += PtT[j, k] * ej
-    wa0, wa1, wa2 = w[4], w[5], w[6]  # air velocity at the strip, body axes: v - C w_k (as va)
+            w[_W_PSI, k] += PtT[j, k] * xj
+            w[_W_PSIDOT, k] += PtT[j, k] * ej
     if per_point:
         for k in range(ns):
             e = ENV_POINT_WIND + 3 * k
-            wa0[k] = v_b[0] - (C[0, 0] * env[e] + C[0, 1] * env[e + 1] + C[0, 2] * env[e + 2])
-            wa1[k] = v_b[1] - (C[1, 0] * env[e] + C[1, 1] * env[e + 1] + C[1, 2] * env[e + 2])
-            wa2[k] = v_b[2] - (C[2, 0] * env[e] + C[2, 1] * env[e + 1] + C[2, 2] * env[e + 2])
+            w[_W_WA0, k] = v_b[0] - (C[0, 0] * env[e] + C[0, 1] * env[e + 1] + C[0, 2] * env[e + 2])
+            w[_W_WA1, k] = v_b[1] - (C[1, 0] * env[e] + C[1, 1] * env[e + 1] + C[1, 2] * env[e + 2])
+            w[_W_WA2, k] = v_b[2] - (C[2, 0] * env[e] + C[2, 1] * env[e + 1] + C[2, 2] * env[e + 2])
     else:
         for k in range(ns):
-            wa0[k], wa1[k], wa2[k] = va0, va1, va2
-    w_rz, w_b, w_an, w_u2, w_alpha = w[7], w[8], w[9], w[10], w[11]
+            w[_W_WA0, k], w[_W_WA1, k], w[_W_WA2, k] = va0, va1, va2
     for k in range(ns):
         rx, ry, rz0 = rxs[k], rys[k], rzs[k]
-        rz = rz0 + w_el[k]  # r + U q: bending moves the point along z_i
-        pd = psidot[k]
-        a0, a1, a2 = wa0[k], wa1[k], wa2[k]
+        rz = rz0 + w[_W_EL, k]  # r + U q: bending moves the point along z_i
+        pd = w[_W_PSIDOT, k]
+        a0, a1, a2 = w[_W_WA0, k], w[_W_WA1, k], w[_W_WA2, k]
         # rows of C_i (component axes from body axes)
         vx = CT[0, 0, k] * a0 + CT[0, 1, k] * a1 + CT[0, 2, k] * a2
         vy = CT[1, 0, k] * a0 + CT[1, 1, k] * a1 + CT[1, 2, k] * a2
@@ -401,72 +435,88 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
         # v_bar = C_i v + (C_i omega) x (r + u) + U s + (e_y x r) Psi eta, Eq. (5)
         ux = vx + wy * rz - wz * ry + pd * rz0
         uy = vy + wz * rx - wx * rz
-        uz = vz + wx * ry - wy * rx + wdot[k] - pd * rx
-        w_rz[k] = rz
-        w_b[k] = fwd[0, k] * ux + fwd[1, k] * uy + fwd[2, k] * uz  # forward component
-        w_an[k] = -(nrm[0, k] * ux + nrm[1, k] * uy + nrm[2, k] * uz)  # flow from the lift side
-        w_u2[k] = ux * ux + uy * uy + uz * uz
-        w_alpha[k] = mt.twist_sign[k] * psi[k]
+        uz = vz + wx * ry - wy * rx + w[_W_WDOT, k] - pd * rx
+        w[_W_RZ, k] = rz
+        w[_W_B, k] = fwd[0, k] * ux + fwd[1, k] * uy + fwd[2, k] * uz  # forward component
+        w[_W_AN, k] = -(nrm[0, k] * ux + nrm[1, k] * uy + nrm[2, k] * uz)  # flow from the lift side
+        w[_W_U2, k] = ux * ux + uy * uy + uz * uz
+        w[_W_ALPHA, k] = mt.twist_sign[k] * w[_W_PSI, k]
     # --- pass 2: the local angle of attack, Eqs. (14), (17), (19), (21) (libm, point by point)
-    sa_, ca_ = w[12], w[13]
     paper = mt.aero_paper
     for k in range(ns):
-        alpha = np.arctan(w_an[k] / w_b[k]) + w_alpha[k]
-        w_alpha[k] = alpha
+        alpha = np.arctan(w[_W_AN, k] / w[_W_B, k]) + w[_W_ALPHA, k]
+        w[_W_ALPHA, k] = alpha
         if paper:
-            sa_[k], ca_[k] = np.sin(alpha), np.cos(alpha)
+            w[_W_SA, k], w[_W_CA, k] = np.sin(alpha), np.cos(alpha)
     # --- pass 3: every point's force f and moment m in component axes, then its terms of Eq. (12)
-    fx_, fy_, fz_ = w[14], w[15], w[16]
-    mcx_, mcy_, mcz_, ty_ = w[17], w[18], w[19], w[20]  # (r + u) x f + m; Theta's (r x f + m)_y
     for k in range(ns):
-        b, an, alpha = w_b[k], w_an[k], w_alpha[k]
-        qcw = 0.5 * rho * w_u2[k] * mt.chord[k] * mt.width[k]
-        CL = (beta_c * (mt.CL0[k] + mt.CLa[k] * alpha) + G_ctrl[0, k] * u[4] + G_ctrl[1, k] * u[5]
-              + G_ctrl[2, k] * u[6])
-        lift = qcw * CL  # Eqs. (15), (17), (19), (21)
-        drag = qcw * (mt.CD0[k] + mt.CDa[k] * alpha)
-        if paper:  # Eqs. (13), (16), (18), (20) as written: force axes rotated by alpha, twist included
-            sa, ca = sa_[k], ca_[k]
-            cf = lift * sa - drag * ca
-            cn = lift * ca + drag * sa
-        else:  # lift perpendicular, drag parallel to the local in-plane inflow (b, an)
+        alpha = w[_W_ALPHA, k]
+        qcw = 0.5 * rho * w[_W_U2, k] * mt.chord[k] * mt.width[k]
+        CL = (beta_c * (mt.CL0[k] + mt.CLa[k] * alpha) + G_ctrl[0, k] * u4 + G_ctrl[1, k] * u5
+              + G_ctrl[2, k] * u6)
+        w[_W_LIFT, k] = qcw * CL  # Eqs. (15), (17), (19), (21)
+        w[_W_DRAG, k] = qcw * (mt.CD0[k] + mt.CDa[k] * alpha)
+        w[_W_U2, k] = qcw * mt.chord[k] * mt.Cm[k]  # (in u2's place) the section moment about the nose-up axis
+    if paper:  # Eqs. (13), (16), (18), (20) as written: force axes rotated by alpha, twist included
+        for k in range(ns):
+            lift, drag, sa, ca = w[_W_LIFT, k], w[_W_DRAG, k], w[_W_SA, k], w[_W_CA, k]
+            w[_W_CF, k] = lift * sa - drag * ca
+            w[_W_CN, k] = lift * ca + drag * sa
+    else:  # lift perpendicular, drag parallel to the local in-plane inflow (b, an)
+        for k in range(ns):
+            lift, drag, b, an = w[_W_LIFT, k], w[_W_DRAG, k], w[_W_B, k], w[_W_AN, k]
             vp = np.sqrt(an * an + b * b)
-            cf = (lift * an - drag * b) / vp  # along fwd
-            cn = (lift * b + drag * an) / vp  # along nrm
+            w[_W_CF, k] = (lift * an - drag * b) / vp  # along fwd
+            w[_W_CN, k] = (lift * b + drag * an) / vp  # along nrm
+    # each point's terms of Eq. (12): F += C_i^T f, M += C_i^T ((r + u) x f + m), Q += U^T f_z,
+    # Theta += Psi^T (r x f + m)_y
+    for k in range(ns):
+        cf, cn, mac = w[_W_CF, k], w[_W_CN, k], w[_W_U2, k]
         fx = cf * fwd[0, k] + cn * nrm[0, k]
         fy = cf * fwd[1, k] + cn * nrm[1, k]
         fz = cf * fwd[2, k] + cn * nrm[2, k]
-        mac = qcw * mt.chord[k] * mt.Cm[k]  # section moment about the nose-up axis
         mx, my, mz = mac * hinge[0, k], mac * hinge[1, k], mac * hinge[2, k]
-        rx, ry, rz0, rz = rxs[k], rys[k], rzs[k], w_rz[k]
-        fx_[k], fy_[k], fz_[k] = fx, fy, fz
-        mcx_[k] = ry * fz - rz * fy + mx
-        mcy_[k] = rz * fx - rx * fz + my
-        mcz_[k] = rx * fy - ry * fx + mz
-        ty_[k] = rz0 * fx - rx * fz + my  # Theta uses the undeformed r (Eq. 12)
+        rx, ry, rz0, rz = rxs[k], rys[k], rzs[k], w[_W_RZ, k]
+        mcx = ry * fz - rz * fy + mx
+        mcy = rz * fx - rx * fz + my
+        mcz = rx * fy - ry * fx + mz
+        w[_W_TF0, k] = CT[0, 0, k] * fx + CT[1, 0, k] * fy + CT[2, 0, k] * fz
+        w[_W_TF1, k] = CT[0, 1, k] * fx + CT[1, 1, k] * fy + CT[2, 1, k] * fz
+        w[_W_TF2, k] = CT[0, 2, k] * fx + CT[1, 2, k] * fy + CT[2, 2, k] * fz
+        w[_W_TM0, k] = CT[0, 0, k] * mcx + CT[1, 0, k] * mcy + CT[2, 0, k] * mcz
+        w[_W_TM1, k] = CT[0, 1, k] * mcx + CT[1, 1, k] * mcy + CT[2, 1, k] * mcz
+        w[_W_TM2, k] = CT[0, 2, k] * mcx + CT[1, 2, k] * mcy + CT[2, 2, k] * mcz
+        w[_W_FZ, k] = fz
+        w[_W_TY, k] = rz0 * fx - rx * fz + my  # Theta uses the undeformed r (Eq. 12)
     for k in range(ns, n_pts):  # engines: thrust T_j along body x, i.e. C_i [T, 0, 0] in component axes
         T = u[mt.engine_pair[k - ns]]
         fx, fy, fz = T * CT[0, 0, k], T * CT[1, 0, k], T * CT[2, 0, k]
         rx, ry, rz0 = rxs[k], rys[k], rzs[k]
-        rz = rz0 + w_el[k]
-        fx_[k], fy_[k], fz_[k] = fx, fy, fz
-        mcx_[k] = ry * fz - rz * fy + zero
-        mcy_[k] = rz * fx - rx * fz + zero
-        mcz_[k] = rx * fy - ry * fx + zero
-        ty_[k] = rz0 * fx - rx * fz + zero
-    # Eq. (12), summed in the order of the points: F += C_i^T f, M += C_i^T ((r + u) x f + m),
-    # Q += U^T f_z, Theta += Psi^T (r x f + m)_y
+        rz = rz0 + w[_W_EL, k]
+        mcx = ry * fz - rz * fy + zero
+        mcy = rz * fx - rx * fz + zero
+        mcz = rx * fy - ry * fx + zero
+        w[_W_TF0, k] = CT[0, 0, k] * fx + CT[1, 0, k] * fy + CT[2, 0, k] * fz
+        w[_W_TF1, k] = CT[0, 1, k] * fx + CT[1, 1, k] * fy + CT[2, 1, k] * fz
+        w[_W_TF2, k] = CT[0, 2, k] * fx + CT[1, 2, k] * fy + CT[2, 2, k] * fz
+        w[_W_TM0, k] = CT[0, 0, k] * mcx + CT[1, 0, k] * mcy + CT[2, 0, k] * mcz
+        w[_W_TM1, k] = CT[0, 1, k] * mcx + CT[1, 1, k] * mcy + CT[2, 1, k] * mcz
+        w[_W_TM2, k] = CT[0, 2, k] * mcx + CT[1, 2, k] * mcy + CT[2, 2, k] * mcz
+        w[_W_FZ, k] = fz
+        w[_W_TY, k] = rz0 * fx - rx * fz + zero
+    # --- the sums over the points, in their order (each from zero, in registers, several
+    # independent sums side by side)
+    f0 = f1 = f2 = m0 = m1 = m2 = zero
     for k in range(n_pts):
-        fx, fy, fz = fx_[k], fy_[k], fz_[k]
-        mcx, mcy, mcz = mcx_[k], mcy_[k], mcz_[k]
-        for i in range(3):
-            F[i] += CT[0, i, k] * fx + CT[1, i, k] * fy + CT[2, i, k] * fz
-            M[i] += CT[0, i, k] * mcx + CT[1, i, k] * mcy + CT[2, i, k] * mcz
-        for j in range(nq):
-            Q[j] += UbT[j, k] * fz
-        t_y = ty_[k]
-        for j in range(nt):
-            Th[j] += PtT[j, k] * t_y
+        f0 += w[_W_TF0, k]
+        f1 += w[_W_TF1, k]
+        f2 += w[_W_TF2, k]
+        m0 += w[_W_TM0, k]
+        m1 += w[_W_TM1, k]
+        m2 += w[_W_TM2, k]
+    F[0], F[1], F[2], M[0], M[1], M[2] = f0, f1, f2, m0, m1, m2
+    _weighted_sums(UbT, w, _W_FZ, zero, Q)
+    _weighted_sums(PtT, w, _W_TY, zero, Th)
     # --- gravity, Eq. (22): g in body axes is the third column of C times g; in place, the
     # operations of F + m g_b, s = s0 + S1 q, M + s x g_b, Q + GQ g_b, Theta + GT g_b (the sums
     # of _matvec: from 0 + 0 x_0, left to right)
@@ -486,6 +536,28 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     for j in range(nt):
         Th[j] = Th[j] + ((0.0 + 0.0 * gb0) + mt.GT[j, 0] * gb0 + mt.GT[j, 1] * gb1 + mt.GT[j, 2] * gb2)
     return F, M, Q, Th
+
+
+def _weighted_sums(A, X, r, zero, out):
+    """out[j] = sum over k of A[j, k] X[r, k], each from ``zero`` in the order of k, four rows
+    side by side (independent chains overlap)."""
+    nr, n = A.shape
+    for j0 in range(0, nr, 4):
+        j1, j2, j3 = min(j0 + 1, nr - 1), min(j0 + 2, nr - 1), min(j0 + 3, nr - 1)
+        a0 = a1 = a2 = a3 = zero
+        for k in range(n):
+            xk = X[r, k]
+            a0 += A[j0, k] * xk
+            a1 += A[j1, k] * xk
+            a2 += A[j2, k] * xk
+            a3 += A[j3, k] * xk
+        out[j0] = a0
+        if j0 + 1 < nr:
+            out[j1] = a1
+        if j0 + 2 < nr:
+            out[j2] = a2
+        if j0 + 3 < nr:
+            out[j3] = a3
 
 
 def _row_dot(A, i, x):
@@ -782,7 +854,7 @@ as one: it holds only compiled functions (no state, nothing a caller can change 
 see: the functions take every input as an argument), it is set once and never replaced, and
 building it twice would only compile twice.  It is a memo so that every caller shares numba's
 in-memory dispatchers instead of each loading the on-disk cache again (~0.5 s)."""
-_KERNEL_FUNCTIONS = ("euler_dcm", "_dcm", "_cross", "_matvec", "_row_dot", "_solve_spd", "_omega_rows_flat", "_omega_rows",
+_KERNEL_FUNCTIONS = ("euler_dcm", "_dcm", "_cross", "_matvec", "_row_dot", "_weighted_sums", "_solve_spd", "_omega_rows_flat", "_omega_rows",
                      "_omega_rows_gradient", "mass_matrix", "mass_factor", "mass_solve", "kinetic_gradient", "_loads",
                      "euler_rates", "generalized_forces", "_xdot", "rhs", "velocities", "rhs_quasi_rigid",
                      "rhs_restrained", "_mass_rate_times_velocity", "accelerations", "rk4_trajectory", "rk4_steps", "motion",
