@@ -366,8 +366,8 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
 
     Aerodynamic strips (Eqs. 13-21), the eight engines and gravity (Eq. 22).
     Explicit loops over the loaded points, compiled by numba without temporaries (the hot path of
-    the plant).  The loops over the points run innermost on the transposed tensors (``mt.UbT``,
-    ``mt.CT``, ...) and on scratch rows indexed by the point, so that the compiler does several
+    the plant).  The loops over the points run innermost, on the transposed tensors (``mt.PT``)
+    and on scratch rows indexed by the point, so that the compiler can do several
     points per vector instruction: the inflow, then arctan (libm, one point at a time), then each
     point's force and moment terms, then the sums over the points in their order.  Every point's
     arithmetic and the order of every sum are those of one loop over the points, the numbers are
@@ -394,8 +394,9 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     w = base[6 + nq + nt:].reshape(_W_ROWS, n_pts)
     for k in range(n_pts):
         w[_W_EL, k] = w[_W_WDOT, k] = w[_W_PSI, k] = w[_W_PSIDOT, k] = zero
-    CT, UbT, PtT = mt.CT, mt.UbT, mt.PtT
-    fwd, nrm, hinge, G_ctrl = mt.fwdT, mt.nrmT, mt.hingeT, mt.G_ctrlT
+    P = mt.PT  # the point arrays transposed, rows: C_i (9), U (nq), Psi (nt), fwd, nrm, hinge, G_ctrl (3 each)
+    iU, iP, iF = 9, 9 + nq, 9 + nq + nt
+    iN, iH, iG = iF + 3, iF + 6, iF + 9
     rxs, rys, rzs = mt.rx, mt.ry, mt.rz
     om0, om1, om2 = omega_b[0], omega_b[1], omega_b[2]
     u4, u5, u6 = u[4], u[5], u[6]
@@ -404,13 +405,13 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     for j in range(nq):
         qj, sj = qb[j], sb[j]
         for k in range(n_pts):
-            w[_W_EL, k] += UbT[j, k] * qj
-            w[_W_WDOT, k] += UbT[j, k] * sj
+            w[_W_EL, k] += P[iU + j, k] * qj
+            w[_W_WDOT, k] += P[iU + j, k] * sj
     for j in range(nt):
         xj, ej = xi[j], eta[j]
         for k in range(ns):
-            w[_W_PSI, k] += PtT[j, k] * xj
-            w[_W_PSIDOT, k] += PtT[j, k] * ej
+            w[_W_PSI, k] += P[iP + j, k] * xj
+            w[_W_PSIDOT, k] += P[iP + j, k] * ej
     if per_point:
         for k in range(ns):
             e = ENV_POINT_WIND + 3 * k
@@ -426,19 +427,19 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
         pd = w[_W_PSIDOT, k]
         a0, a1, a2 = w[_W_WA0, k], w[_W_WA1, k], w[_W_WA2, k]
         # rows of C_i (component axes from body axes)
-        vx = CT[0, 0, k] * a0 + CT[0, 1, k] * a1 + CT[0, 2, k] * a2
-        vy = CT[1, 0, k] * a0 + CT[1, 1, k] * a1 + CT[1, 2, k] * a2
-        vz = CT[2, 0, k] * a0 + CT[2, 1, k] * a1 + CT[2, 2, k] * a2
-        wx = CT[0, 0, k] * om0 + CT[0, 1, k] * om1 + CT[0, 2, k] * om2
-        wy = CT[1, 0, k] * om0 + CT[1, 1, k] * om1 + CT[1, 2, k] * om2
-        wz = CT[2, 0, k] * om0 + CT[2, 1, k] * om1 + CT[2, 2, k] * om2
+        vx = P[0, k] * a0 + P[1, k] * a1 + P[2, k] * a2
+        vy = P[3, k] * a0 + P[4, k] * a1 + P[5, k] * a2
+        vz = P[6, k] * a0 + P[7, k] * a1 + P[8, k] * a2
+        wx = P[0, k] * om0 + P[1, k] * om1 + P[2, k] * om2
+        wy = P[3, k] * om0 + P[4, k] * om1 + P[5, k] * om2
+        wz = P[6, k] * om0 + P[7, k] * om1 + P[8, k] * om2
         # v_bar = C_i v + (C_i omega) x (r + u) + U s + (e_y x r) Psi eta, Eq. (5)
         ux = vx + wy * rz - wz * ry + pd * rz0
         uy = vy + wz * rx - wx * rz
         uz = vz + wx * ry - wy * rx + w[_W_WDOT, k] - pd * rx
         w[_W_RZ, k] = rz
-        w[_W_B, k] = fwd[0, k] * ux + fwd[1, k] * uy + fwd[2, k] * uz  # forward component
-        w[_W_AN, k] = -(nrm[0, k] * ux + nrm[1, k] * uy + nrm[2, k] * uz)  # flow from the lift side
+        w[_W_B, k] = P[iF + 0, k] * ux + P[iF + 1, k] * uy + P[iF + 2, k] * uz  # forward component
+        w[_W_AN, k] = -(P[iN + 0, k] * ux + P[iN + 1, k] * uy + P[iN + 2, k] * uz)  # flow from the lift side
         w[_W_U2, k] = ux * ux + uy * uy + uz * uz
         w[_W_ALPHA, k] = mt.twist_sign[k] * w[_W_PSI, k]
     # --- pass 2: the local angle of attack, Eqs. (14), (17), (19), (21) (libm, point by point)
@@ -452,8 +453,8 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     for k in range(ns):
         alpha = w[_W_ALPHA, k]
         qcw = 0.5 * rho * w[_W_U2, k] * mt.chord[k] * mt.width[k]
-        CL = (beta_c * (mt.CL0[k] + mt.CLa[k] * alpha) + G_ctrl[0, k] * u4 + G_ctrl[1, k] * u5
-              + G_ctrl[2, k] * u6)
+        CL = (beta_c * (mt.CL0[k] + mt.CLa[k] * alpha) + P[iG + 0, k] * u4 + P[iG + 1, k] * u5
+              + P[iG + 2, k] * u6)
         w[_W_LIFT, k] = qcw * CL  # Eqs. (15), (17), (19), (21)
         w[_W_DRAG, k] = qcw * (mt.CD0[k] + mt.CDa[k] * alpha)
         w[_W_U2, k] = qcw * mt.chord[k] * mt.Cm[k]  # (in u2's place) the section moment about the nose-up axis
@@ -472,36 +473,36 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     # Theta += Psi^T (r x f + m)_y
     for k in range(ns):
         cf, cn, mac = w[_W_CF, k], w[_W_CN, k], w[_W_U2, k]
-        fx = cf * fwd[0, k] + cn * nrm[0, k]
-        fy = cf * fwd[1, k] + cn * nrm[1, k]
-        fz = cf * fwd[2, k] + cn * nrm[2, k]
-        mx, my, mz = mac * hinge[0, k], mac * hinge[1, k], mac * hinge[2, k]
+        fx = cf * P[iF + 0, k] + cn * P[iN + 0, k]
+        fy = cf * P[iF + 1, k] + cn * P[iN + 1, k]
+        fz = cf * P[iF + 2, k] + cn * P[iN + 2, k]
+        mx, my, mz = mac * P[iH + 0, k], mac * P[iH + 1, k], mac * P[iH + 2, k]
         rx, ry, rz0, rz = rxs[k], rys[k], rzs[k], w[_W_RZ, k]
         mcx = ry * fz - rz * fy + mx
         mcy = rz * fx - rx * fz + my
         mcz = rx * fy - ry * fx + mz
-        w[_W_TF0, k] = CT[0, 0, k] * fx + CT[1, 0, k] * fy + CT[2, 0, k] * fz
-        w[_W_TF1, k] = CT[0, 1, k] * fx + CT[1, 1, k] * fy + CT[2, 1, k] * fz
-        w[_W_TF2, k] = CT[0, 2, k] * fx + CT[1, 2, k] * fy + CT[2, 2, k] * fz
-        w[_W_TM0, k] = CT[0, 0, k] * mcx + CT[1, 0, k] * mcy + CT[2, 0, k] * mcz
-        w[_W_TM1, k] = CT[0, 1, k] * mcx + CT[1, 1, k] * mcy + CT[2, 1, k] * mcz
-        w[_W_TM2, k] = CT[0, 2, k] * mcx + CT[1, 2, k] * mcy + CT[2, 2, k] * mcz
+        w[_W_TF0, k] = P[0, k] * fx + P[3, k] * fy + P[6, k] * fz
+        w[_W_TF1, k] = P[1, k] * fx + P[4, k] * fy + P[7, k] * fz
+        w[_W_TF2, k] = P[2, k] * fx + P[5, k] * fy + P[8, k] * fz
+        w[_W_TM0, k] = P[0, k] * mcx + P[3, k] * mcy + P[6, k] * mcz
+        w[_W_TM1, k] = P[1, k] * mcx + P[4, k] * mcy + P[7, k] * mcz
+        w[_W_TM2, k] = P[2, k] * mcx + P[5, k] * mcy + P[8, k] * mcz
         w[_W_FZ, k] = fz
         w[_W_TY, k] = rz0 * fx - rx * fz + my  # Theta uses the undeformed r (Eq. 12)
     for k in range(ns, n_pts):  # engines: thrust T_j along body x, i.e. C_i [T, 0, 0] in component axes
         T = u[mt.engine_pair[k - ns]]
-        fx, fy, fz = T * CT[0, 0, k], T * CT[1, 0, k], T * CT[2, 0, k]
+        fx, fy, fz = T * P[0, k], T * P[3, k], T * P[6, k]
         rx, ry, rz0 = rxs[k], rys[k], rzs[k]
         rz = rz0 + w[_W_EL, k]
         mcx = ry * fz - rz * fy + zero
         mcy = rz * fx - rx * fz + zero
         mcz = rx * fy - ry * fx + zero
-        w[_W_TF0, k] = CT[0, 0, k] * fx + CT[1, 0, k] * fy + CT[2, 0, k] * fz
-        w[_W_TF1, k] = CT[0, 1, k] * fx + CT[1, 1, k] * fy + CT[2, 1, k] * fz
-        w[_W_TF2, k] = CT[0, 2, k] * fx + CT[1, 2, k] * fy + CT[2, 2, k] * fz
-        w[_W_TM0, k] = CT[0, 0, k] * mcx + CT[1, 0, k] * mcy + CT[2, 0, k] * mcz
-        w[_W_TM1, k] = CT[0, 1, k] * mcx + CT[1, 1, k] * mcy + CT[2, 1, k] * mcz
-        w[_W_TM2, k] = CT[0, 2, k] * mcx + CT[1, 2, k] * mcy + CT[2, 2, k] * mcz
+        w[_W_TF0, k] = P[0, k] * fx + P[3, k] * fy + P[6, k] * fz
+        w[_W_TF1, k] = P[1, k] * fx + P[4, k] * fy + P[7, k] * fz
+        w[_W_TF2, k] = P[2, k] * fx + P[5, k] * fy + P[8, k] * fz
+        w[_W_TM0, k] = P[0, k] * mcx + P[3, k] * mcy + P[6, k] * mcz
+        w[_W_TM1, k] = P[1, k] * mcx + P[4, k] * mcy + P[7, k] * mcz
+        w[_W_TM2, k] = P[2, k] * mcx + P[5, k] * mcy + P[8, k] * mcz
         w[_W_FZ, k] = fz
         w[_W_TY, k] = rz0 * fx - rx * fz + zero
     # --- the sums over the points, in their order (each from zero, in registers, several
@@ -515,8 +516,8 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
         m1 += w[_W_TM1, k]
         m2 += w[_W_TM2, k]
     F[0], F[1], F[2], M[0], M[1], M[2] = f0, f1, f2, m0, m1, m2
-    _weighted_sums(UbT, w, _W_FZ, zero, Q)
-    _weighted_sums(PtT, w, _W_TY, zero, Th)
+    _weighted_sums(P, iU, nq, w, _W_FZ, zero, Q)
+    _weighted_sums(P, iP, nt, w, _W_TY, zero, Th)
     # --- gravity, Eq. (22): g in body axes is the third column of C times g; in place, the
     # operations of F + m g_b, s = s0 + S1 q, M + s x g_b, Q + GQ g_b, Theta + GT g_b (the sums
     # of _matvec: from 0 + 0 x_0, left to right)
@@ -538,26 +539,26 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     return F, M, Q, Th
 
 
-def _weighted_sums(A, X, r, zero, out):
-    """out[j] = sum over k of A[j, k] X[r, k], each from ``zero`` in the order of k, four rows
-    side by side (independent chains overlap)."""
-    nr, n = A.shape
+def _weighted_sums(A, a0, nr, X, r, zero, out):
+    """out[j] = sum over k of A[a0 + j, k] X[r, k] for j < nr, each from ``zero`` in the order of
+    k, four rows side by side (independent chains overlap)."""
+    n = A.shape[1]
     for j0 in range(0, nr, 4):
         j1, j2, j3 = min(j0 + 1, nr - 1), min(j0 + 2, nr - 1), min(j0 + 3, nr - 1)
-        a0 = a1 = a2 = a3 = zero
+        s0 = s1 = s2 = s3 = zero
         for k in range(n):
             xk = X[r, k]
-            a0 += A[j0, k] * xk
-            a1 += A[j1, k] * xk
-            a2 += A[j2, k] * xk
-            a3 += A[j3, k] * xk
-        out[j0] = a0
+            s0 += A[a0 + j0, k] * xk
+            s1 += A[a0 + j1, k] * xk
+            s2 += A[a0 + j2, k] * xk
+            s3 += A[a0 + j3, k] * xk
+        out[j0] = s0
         if j0 + 1 < nr:
-            out[j1] = a1
+            out[j1] = s1
         if j0 + 2 < nr:
-            out[j2] = a2
+            out[j2] = s2
         if j0 + 3 < nr:
-            out[j3] = a3
+            out[j3] = s3
 
 
 def _row_dot(A, i, x):

@@ -110,15 +110,11 @@ class ModelTensors(NamedTuple):
     aero_paper: int
     # the sums of dynamics.kinetic_gradient: Rq2 row j 2nb + k for every j <= k (in that order), then Rq1 row j
     kg_rows: np.ndarray  # (2nb (2nb + 1) / 2 + 2nb,) int
-    # the loaded points' arrays transposed (component first, point last, contiguous) for the loops of
-    # dynamics._loads that run over the points innermost (several points per vector instruction)
-    CT: np.ndarray  # (3, 3, N): CT[a, b, k] = C_i[a, b] of point k (Cx, Cy, Cz are CT[0], CT[1], CT[2] transposed)
-    UbT: np.ndarray  # (2nb, N) Ub.T
-    PtT: np.ndarray  # (2nt, N) Pt.T
-    fwdT: np.ndarray  # (3, N_s) fwd.T
-    nrmT: np.ndarray  # (3, N_s)
-    hingeT: np.ndarray  # (3, N_s)
-    G_ctrlT: np.ndarray  # (3, N_s)
+    # the loaded points' arrays transposed (quantity first, point last, contiguous) for the loops of
+    # dynamics._loads that run over the points innermost, in one array (each field is one more
+    # argument of every kernel call, measurably slower): rows 3 a + b: C_i[a, b]; then Ub.T (2nb
+    # rows), Pt.T (2nt), fwd.T, nrm.T, hinge.T, G_ctrl.T (3 rows each, zero for the engines)
+    PT: np.ndarray  # (9 + 2nb + 2nt + 12, N)
 
 
 # ------------------------------------------------------------ quadrature
@@ -420,12 +416,13 @@ def build_tensors(ac: Aircraft, layout: StateLayout) -> ModelTensors:
 
 
 def _transposed(C_all, points, fwd, nrm, G_ctrl, nb, nt) -> dict:
-    """The point arrays of :class:`ModelTensors` with the point index last (``ModelTensors.CT`` ...)."""
-    T = lambda a: np.ascontiguousarray(np.asarray(a, float).T)  # noqa: E731
-    Ub = np.array([p[2] for p in points]).reshape(len(points), 2 * nb)
-    Pt = np.array([p[3] for p in points]).reshape(len(points), 2 * nt)
-    return dict(CT=np.ascontiguousarray(C_all.transpose(1, 2, 0)), UbT=T(Ub), PtT=T(Pt), fwdT=T(fwd), nrmT=T(nrm),
-                hingeT=T(np.cross(fwd, nrm)), G_ctrlT=T(G_ctrl))
+    """``ModelTensors.PT``: the point arrays with the point index last."""
+    n = len(points)
+    Ub = np.array([p[2] for p in points]).reshape(n, 2 * nb)
+    Pt = np.array([p[3] for p in points]).reshape(n, 2 * nt)
+    strips = np.zeros((12, n))  # fwd, nrm, hinge, G_ctrl of the strips (the first points)
+    strips[:, :fwd.shape[0]] = np.concatenate((fwd.T, nrm.T, np.cross(fwd, nrm).T, np.asarray(G_ctrl, float).T))
+    return dict(PT=np.ascontiguousarray(np.concatenate((C_all.reshape(n, 9).T, Ub.T, Pt.T, strips))))
 
 
 def _kernel_offsets(layout: StateLayout) -> dict:
