@@ -53,7 +53,8 @@ def omega_rows(qb, mt):
 
 def omega_rows_gradient(qb, mt):
     nq, nV = mt.nb2, mt.nV
-    return (mt.Rq1 + (mt.dRq2 @ qb).reshape(nq, 3 * nV)).reshape(nq, 3, nV)
+    dRq2 = mt.Rq2.reshape(nq, nq, 3 * nV).transpose(0, 2, 1).reshape(nq * 3 * nV, nq)  # (dRq2 @ q)[j] = Rq2_jk q_k
+    return (mt.Rq1 + (dRq2 @ qb).reshape(nq, 3 * nV)).reshape(nq, 3, nV)
 
 
 def mass_matrix(qb, mt):

@@ -20,6 +20,8 @@ import pytest
 from hale_sitl.runtime.plant import PlantConfig, make_plant
 from hale_sitl.runtime.recorder import read_truth
 
+from .legacy_tensors import legacy_tensors
+
 REFERENCE_COMMIT = "52f4950a1fee6e521df7d62c49473f17f85b7e7e"
 """main before issue 9's compiled periods and kernel passes."""
 ROOT = Path(__file__).resolve().parents[1]
@@ -165,9 +167,10 @@ def test_kernel_is_the_reference_commits_bit_for_bit(monkeypatch):
     fa = FlexibleAircraft.from_file()
     mt = fa.tensors
     plant = make_plant(PlantConfig(), fa=fa)
+    mo = legacy_tensors(mt)  # the reference kernel reads point arrays this tree holds transposed only
     for x, u, env in kernel_cases(plant, 300):
-        assert kn.rhs(0.0, x, u, env, mt).tobytes() == ko.rhs(0.0, x, u, env, mt).tobytes()
-        for a, b in zip(kn.auxiliary(0.0, x, u, env, mt), ko.auxiliary(0.0, x, u, env, mt)):
+        assert kn.rhs(0.0, x, u, env, mt).tobytes() == ko.rhs(0.0, x, u, env, mo).tobytes()
+        for a, b in zip(kn.auxiliary(0.0, x, u, env, mt), ko.auxiliary(0.0, x, u, env, mo)):
             assert a.tobytes() == b.tobytes()
         assert (kn.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2).tobytes()
-                == ko.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2).tobytes())
+                == ko.rk4_trajectory(0.0, x, u, env, mo, 0.002, 2).tobytes())

@@ -67,6 +67,7 @@ def warm_reference(report) -> None:
 
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     from tests import test_speed_bit_identity as bit
+    from tests.legacy_tensors import legacy_tensors
 
     from hale_sitl.runtime.plant import PlantConfig, make_plant
 
@@ -81,7 +82,7 @@ def warm_reference(report) -> None:
     sys.modules[old.__name__] = old
     ko = old.compiled()
     plant = make_plant(PlantConfig())
-    mt = plant.fa.tensors
+    mt = legacy_tensors(plant.fa.tensors)  # as tests/test_speed_bit_identity.py hands them to the reference
     for x, u, env in bit.kernel_cases(plant, 2):
         ko.rhs(0.0, x, u, env, mt)
         ko.auxiliary(0.0, x, u, env, mt)

@@ -53,7 +53,6 @@ class ModelTensors(NamedTuple):
     M0: np.ndarray  # (nV, nV)
     Rq1: np.ndarray  # (2nb, 3*nV)
     Rq2: np.ndarray  # (2nb*2nb, 3*nV): d2R/dq_j dq_k
-    dRq2: np.ndarray  # (2nb*3*nV, 2nb): Rq2 arranged so that (dRq2 @ q)[j] = sum_k Rq2_jk q_k
     # gravity (Eq. 22): F_g = m g_b, M_g = (s0 + S1 q) x g_b, Q_g = GQ g_b, Theta_g = GT g_b
     mass_kg: float
     s0: np.ndarray  # (3,)
@@ -67,22 +66,18 @@ class ModelTensors(NamedTuple):
     rx: np.ndarray  # (N,)
     ry: np.ndarray
     rz: np.ndarray
-    Ub: np.ndarray  # (N, 2nb) bending shape at the point (zero off its wing)
-    Pt: np.ndarray  # (N, 2nt) torsion shape at the point
-    # aerodynamic strips (the first n_strips points)
+    Ub: np.ndarray  # (N, 2nb) bending shape at the point (zero off its wing; the torsion shape is in PT)
+    # aerodynamic strips (the first n_strips points; their axes fwd, nrm, hinge and control
+    # derivatives G_ctrl are rows of PT)
     n_strips: int
     width: np.ndarray  # strip width [m]
     chord: np.ndarray
-    fwd: np.ndarray  # (N_s, 3) chordwise forward unit vector, component axes
-    nrm: np.ndarray  # (N_s, 3) zero-incidence lift direction
-    hinge: np.ndarray  # (N_s, 3) nose-up rotation axis (fwd x nrm)
     twist_sign: np.ndarray  # +1 where nose-up twist is +psi_y, -1 on the left wing, 0 on tails
     CL0: np.ndarray
     CLa: np.ndarray
     CD0: np.ndarray
     CDa: np.ndarray
     Cm: np.ndarray
-    G_ctrl: np.ndarray  # (N_s, 3) lift-coefficient increment per (dhat_a, dhat_e, dhat_r)
     # engines (the remaining points)
     engine_pair: np.ndarray  # (N_e,) int index into u
     # rigid-body blocks for the quasi-rigid model
@@ -113,7 +108,11 @@ class ModelTensors(NamedTuple):
     # the loaded points' arrays transposed (quantity first, point last, contiguous) for the loops of
     # dynamics._loads that run over the points innermost, in one array (each field is one more
     # argument of every kernel call, measurably slower): rows 3 a + b: C_i[a, b]; then Ub.T (2nb
-    # rows), Pt.T (2nt), fwd.T, nrm.T, hinge.T, G_ctrl.T (3 rows each, zero for the engines)
+    # rows), Pt.T (2nt), fwd.T, nrm.T, hinge.T, G_ctrl.T (3 rows each, zero for the engines): Pt the
+    # torsion shape at the point, fwd the chordwise forward unit vector (component axes), nrm the
+    # zero-incidence lift direction, hinge = fwd x nrm the nose-up axis, G_ctrl the lift-coefficient
+    # increment per (dhat_a, dhat_e, dhat_r).  (The kernel's argument is the whole tuple on every
+    # call: each array field costs ~0.07 us an rhs, measured, so the kernel's arrays are each once.)
     PT: np.ndarray  # (9 + 2nb + 2nt + 12, N)
 
 
@@ -362,7 +361,6 @@ def build_tensors(ac: Aircraft, layout: StateLayout) -> ModelTensors:
     assert np.all(M1f[:, mask] == 0) and np.all(M2f[:, mask] == 0), "M(q) varies outside the omega rows"
     Rq1 = np.ascontiguousarray(M1f[:, w, :].reshape(nq, 3 * nV))
     Rq2 = np.ascontiguousarray(M2f[:, w, :].reshape(nq * nq, 3 * nV))
-    dRq2 = np.ascontiguousarray(Rq2.reshape(nq, nq, 3 * nV).transpose(0, 2, 1).reshape(nq * 3 * nV, nq))
 
     # gravity, Eq. (22): sums over the point masses
     Cs = {RIGHT: ac.C_r, LEFT: ac.C_l, BODY: np.eye(3)}
@@ -395,17 +393,14 @@ def build_tensors(ac: Aircraft, layout: StateLayout) -> ModelTensors:
     return ModelTensors(
         nb2=2 * nb, nt2=2 * nt, nV=layout.n_velocity,
         K_b=K_b, K_t=K_t, D_b=c * K_b, D_t=c * K_t,
-        M0=M0, Rq1=Rq1, Rq2=Rq2, dRq2=dRq2,
+        M0=M0, Rq1=Rq1, Rq2=Rq2,
         mass_kg=float(pts.m.sum()), s0=s0, S1=S1, GQ=GQ, GT=GT,
         Cx=np.ascontiguousarray(C_all[:, 0, :]), Cy=np.ascontiguousarray(C_all[:, 1, :]),
         Cz=np.ascontiguousarray(C_all[:, 2, :]),
         rx=r_all[:, 0].copy(), ry=r_all[:, 1].copy(), rz=r_all[:, 2].copy(),
         Ub=np.array([p[2] for p in points]).reshape(len(points), 2 * nb),
-        Pt=np.array([p[3] for p in points]).reshape(len(points), 2 * nt),
-        n_strips=len(strips), width=arr("width"), chord=arr("chord"), fwd=fwd, nrm=nrm,
-        hinge=np.cross(fwd, nrm), twist_sign=arr("twist"),
+        n_strips=len(strips), width=arr("width"), chord=arr("chord"), twist_sign=arr("twist"),
         CL0=arr("CL0"), CLa=arr("CLa"), CD0=arr("CD0"), CDa=arr("CDa"), Cm=arr("Cm"),
-        G_ctrl=np.array([s["ctrl"] for s in strips]),
         engine_pair=np.array([e.pair - 1 for e in ac.engines] * 2, dtype=np.int64),
         M_rigid=M0[:6, :6].copy(),
         **_kernel_offsets(layout), **_constant_block_factor(M0, layout),
