@@ -331,7 +331,7 @@ def kinetic_gradient(qb, V, mt):
 # the scratch rows of _loads, w[row, point]: the modal sums U q, U s, Psi xi, Psi eta; the air velocity
 # at the strip (body axes); the deformed z, forward and normal inflow, |v_bar|^2 (then the section
 # moment), the angle of attack, its sine and cosine; lift, drag and the force along fwd and nrm; each
-# point's terms of F, M, its f_z and its Theta moment; its f_x, f_y and m (component axes)
+# point's terms of F, M, its f_z and its Theta moment
 _W_EL = 0
 _W_WDOT = 1
 _W_PSI = 2
@@ -358,12 +358,7 @@ _W_TM1 = 22
 _W_TM2 = 23
 _W_FZ = 24
 _W_TY = 25
-_W_FX = 26
-_W_FY = 27
-_W_MX = 28
-_W_MY = 29
-_W_MZ = 30
-_W_ROWS = 31
+_W_ROWS = 26
 
 
 def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
@@ -474,33 +469,17 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
             vp = np.sqrt(an * an + b * b)
             w[_W_CF, k] = (lift * an - drag * b) / vp  # along fwd
             w[_W_CN, k] = (lift * b + drag * an) / vp  # along nrm
-    for k in range(ns):  # the strip's force f and section moment m, component axes
+    for k in range(ns):
         cf, cn, mac = w[_W_CF, k], w[_W_CN, k], w[_W_U2, k]
-        w[_W_FX, k] = cf * P[iF + 0, k] + cn * P[iN + 0, k]
-        w[_W_FY, k] = cf * P[iF + 1, k] + cn * P[iN + 1, k]
-        w[_W_FZ, k] = cf * P[iF + 2, k] + cn * P[iN + 2, k]
-        w[_W_MX, k], w[_W_MY, k], w[_W_MZ, k] = mac * P[iH + 0, k], mac * P[iH + 1, k], mac * P[iH + 2, k]
+        fx = cf * P[iF + 0, k] + cn * P[iN + 0, k]
+        fy = cf * P[iF + 1, k] + cn * P[iN + 1, k]
+        fz = cf * P[iF + 2, k] + cn * P[iN + 2, k]
+        mx, my, mz = mac * P[iH + 0, k], mac * P[iH + 1, k], mac * P[iH + 2, k]  # section moment
+        _point_terms(w, P, k, fx, fy, fz, mx, my, mz, rxs[k], rys[k], rzs[k], w[_W_RZ, k])
     for k in range(ns, n_pts):  # engines: thrust T_j along body x, i.e. C_i [T, 0, 0] in component axes
         T = u[mt.engine_pair[k - ns]]
-        w[_W_FX, k], w[_W_FY, k], w[_W_FZ, k] = T * P[0, k], T * P[3, k], T * P[6, k]
-        w[_W_MX, k] = w[_W_MY, k] = w[_W_MZ, k] = zero
-        w[_W_RZ, k] = rzs[k] + w[_W_EL, k]
-    # each point's terms of Eq. (12): F += C_i^T f, M += C_i^T ((r + u) x f + m), Q += U^T f_z,
-    # Theta += Psi^T (r x f + m)_y
-    for k in range(n_pts):
-        fx, fy, fz = w[_W_FX, k], w[_W_FY, k], w[_W_FZ, k]
-        mx, my, mz = w[_W_MX, k], w[_W_MY, k], w[_W_MZ, k]
-        rx, ry, rz0, rz = rxs[k], rys[k], rzs[k], w[_W_RZ, k]
-        mcx = ry * fz - rz * fy + mx
-        mcy = rz * fx - rx * fz + my
-        mcz = rx * fy - ry * fx + mz
-        w[_W_TF0, k] = P[0, k] * fx + P[3, k] * fy + P[6, k] * fz
-        w[_W_TF1, k] = P[1, k] * fx + P[4, k] * fy + P[7, k] * fz
-        w[_W_TF2, k] = P[2, k] * fx + P[5, k] * fy + P[8, k] * fz
-        w[_W_TM0, k] = P[0, k] * mcx + P[3, k] * mcy + P[6, k] * mcz
-        w[_W_TM1, k] = P[1, k] * mcx + P[4, k] * mcy + P[7, k] * mcz
-        w[_W_TM2, k] = P[2, k] * mcx + P[5, k] * mcy + P[8, k] * mcz
-        w[_W_TY, k] = rz0 * fx - rx * fz + my  # Theta uses the undeformed r (Eq. 12)
+        _point_terms(w, P, k, T * P[0, k], T * P[3, k], T * P[6, k], zero, zero, zero, rxs[k], rys[k], rzs[k],
+                     rzs[k] + w[_W_EL, k])
     # --- the sums over the points, in their order (each from zero, in registers, several
     # independent sums side by side)
     f0 = f1 = f2 = m0 = m1 = m2 = zero
@@ -533,6 +512,23 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     for j in range(nt):
         Th[j] = Th[j] + ((0.0 + 0.0 * gb0) + mt.GT[j, 0] * gb0 + mt.GT[j, 1] * gb1 + mt.GT[j, 2] * gb2)
     return F, M, Q, Th
+
+
+def _point_terms(w, P, k, fx, fy, fz, mx, my, mz, rx, ry, rz0, rz):
+    """Point k's terms of Eq. (12) into the scratch rows of :func:`_loads` from its force f and
+    moment m (component axes) at r (rz: deformed): C_i^T f, C_i^T ((r + u) x f + m), f_z and
+    (r x f + m)_y with the undeformed r (Theta, Eq. 12)."""
+    mcx = ry * fz - rz * fy + mx
+    mcy = rz * fx - rx * fz + my
+    mcz = rx * fy - ry * fx + mz
+    w[_W_TF0, k] = P[0, k] * fx + P[3, k] * fy + P[6, k] * fz
+    w[_W_TF1, k] = P[1, k] * fx + P[4, k] * fy + P[7, k] * fz
+    w[_W_TF2, k] = P[2, k] * fx + P[5, k] * fy + P[8, k] * fz
+    w[_W_TM0, k] = P[0, k] * mcx + P[3, k] * mcy + P[6, k] * mcz
+    w[_W_TM1, k] = P[1, k] * mcx + P[4, k] * mcy + P[7, k] * mcz
+    w[_W_TM2, k] = P[2, k] * mcx + P[5, k] * mcy + P[8, k] * mcz
+    w[_W_FZ, k] = fz
+    w[_W_TY, k] = rz0 * fx - rx * fz + my
 
 
 def _weighted_sums(A, a0, nr, X, r, zero, out):
@@ -851,7 +847,7 @@ as one: it holds only compiled functions (no state, nothing a caller can change 
 see: the functions take every input as an argument), it is set once and never replaced, and
 building it twice would only compile twice.  It is a memo so that every caller shares numba's
 in-memory dispatchers instead of each loading the on-disk cache again (~0.5 s)."""
-_KERNEL_FUNCTIONS = ("euler_dcm", "_dcm", "_cross", "_matvec", "_row_dot", "_weighted_sums", "_solve_spd", "_omega_rows_flat", "_omega_rows",
+_KERNEL_FUNCTIONS = ("euler_dcm", "_dcm", "_cross", "_matvec", "_row_dot", "_point_terms", "_weighted_sums", "_solve_spd", "_omega_rows_flat", "_omega_rows",
                      "_omega_rows_gradient", "mass_matrix", "mass_factor", "mass_solve", "kinetic_gradient", "_loads",
                      "euler_rates", "generalized_forces", "_xdot", "rhs", "velocities", "rhs_quasi_rigid",
                      "rhs_restrained", "_mass_rate_times_velocity", "accelerations", "rk4_trajectory", "rk4_steps", "motion",
