@@ -81,6 +81,7 @@ def warm_reference(report) -> None:
     import numpy as np
 
     from tests import test_speed_bit_identity as bit
+    from tests.legacy_tensors import legacy_tensors
 
     from hale_sitl.environment.atmosphere import environment_vector
     from hale_sitl.model.model import FlexibleAircraft
@@ -101,7 +102,7 @@ def warm_reference(report) -> None:
     fa = FlexibleAircraft.from_file()
     stand_in = SimpleNamespace(x=np.full(fa.layout.n_state, 0.01), actuators=SimpleNamespace(u=np.full(7, 0.1)),
                                env=environment_vector(18000.0), fa=fa)
-    mt = fa.tensors
+    mt = legacy_tensors(fa.tensors)  # as tests/test_speed_bit_identity.py hands them to the reference
     for x, u, env in bit.kernel_cases(stand_in, 2):
         for call in (lambda: ko.rhs(0.0, x, u, env, mt), lambda: ko.auxiliary(0.0, x, u, env, mt),
                      lambda: ko.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2)):

@@ -328,14 +328,50 @@ def kinetic_gradient(qb, V, mt):
     return g
 
 
+# the scratch rows of _loads, w[row, point]: the modal sums U q, U s, Psi xi, Psi eta; the air velocity
+# at the strip (body axes); the deformed z, forward and normal inflow, |v_bar|^2 (then the section
+# moment), the angle of attack, its sine and cosine; lift, drag and the force along fwd and nrm; each
+# point's terms of F, M, its f_z and its Theta moment
+_W_EL = 0
+_W_WDOT = 1
+_W_PSI = 2
+_W_PSIDOT = 3
+_W_WA0 = 4
+_W_WA1 = 5
+_W_WA2 = 6
+_W_RZ = 7
+_W_B = 8
+_W_AN = 9
+_W_U2 = 10
+_W_ALPHA = 11
+_W_SA = 12
+_W_CA = 13
+_W_LIFT = 14
+_W_DRAG = 15
+_W_CF = 16
+_W_CN = 17
+_W_TF0 = 18
+_W_TF1 = 19
+_W_TF2 = 20
+_W_TM0 = 21
+_W_TM1 = 22
+_W_TM2 = 23
+_W_FZ = 24
+_W_TY = 25
+_W_ROWS = 26
+
+
 def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     """Resultants F, M (body axes) and generalized forces Q, Theta, Eq. (12).
 
     Aerodynamic strips (Eqs. 13-21), the eight engines and gravity (Eq. 22).
     Explicit loops over the loaded points, compiled by numba without temporaries (the hot path of
-    the plant), in three passes over the strips so that the processor overlaps many strips' long
-    dependency chains (the inflow, then arctan, then the forces): every strip's arithmetic and
-    the order of the sums over the points are those of one loop, the numbers are the same.
+    the plant).  The loops over the points run innermost, on the transposed tensors (``mt.PT``)
+    and on scratch rows indexed by the point, so that the compiler can do several
+    points per vector instruction: the inflow, then arctan (libm, one point at a time), then each
+    point's force and moment terms, then the sums over the points in their order.  Every point's
+    arithmetic and the order of every sum are those of one loop over the points, the numbers are
+    the same.
     """
     ns = mt.n_strips
     n_pts = mt.rx.shape[0]
@@ -350,102 +386,113 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     va2 = v_b[2] - (C[2, 0] * env[3] + C[2, 1] * env[4] + C[2, 2] * env[5])
     beta_c = 1.0 / np.sqrt(1.0 - (va0 * va0 + va1 * va1 + va2 * va2) / (a_sound * a_sound))  # compressibility
     per_point = env.shape[0] >= ENV_POINT_WIND + 3 * ns  # a wind for every aerodynamic point
-    # one array for the results F, M, Q, Theta (zeros) and the per-strip intermediates of the
-    # passes (deformed z of the point, forward and normal inflow components, |v_bar|^2, the angle
-    # of attack): one allocation
-    base = np.full(6 + nq + nt + 5 * ns, zero)
+    # one array for the results F, M, Q, Theta and the scratch rows of the passes, one row per
+    # quantity, indexed by the point: one allocation (only the modal sums' rows start from zero;
+    # every other row is written before it is read)
+    base = np.empty(6 + nq + nt + _W_ROWS * n_pts, type(zero))
     F, M, Q, Th = base[0:3], base[3:6], base[6:6 + nq], base[6 + nq:6 + nq + nt]
-    o = 6 + nq + nt
-    w_rz, w_b, w_an = base[o:o + ns], base[o + ns:o + 2 * ns], base[o + 2 * ns:o + 3 * ns]
-    w_u2, w_alpha = base[o + 3 * ns:o + 4 * ns], base[o + 4 * ns:o + 5 * ns]
-    # the tensors as local arrays, indexed by (point, component) in the loops: no row views
-    Cx, Cy, Cz, Ub, Pt = mt.Cx, mt.Cy, mt.Cz, mt.Ub, mt.Pt
-    fwd, nrm, hinge, G_ctrl = mt.fwd, mt.nrm, mt.hinge, mt.G_ctrl
-    om0, om1, om2 = omega_b[0], omega_b[1], omega_b[2]
-    for k in range(ns):
-        # --- pass 1: the inflow of every aerodynamic strip at its quarter chord
-        w_el = zero
-        wdot = zero
-        for j in range(nq):
-            w_el += Ub[k, j] * qb[j]
-            wdot += Ub[k, j] * sb[j]
-        rx, ry, rz0 = mt.rx[k], mt.ry[k], mt.rz[k]
-        rz = rz0 + w_el  # r + U q: bending moves the point along z_i
-        psi = zero
-        psidot = zero
-        for j in range(nt):
-            psi += Pt[k, j] * xi[j]
-            psidot += Pt[k, j] * eta[j]
-        if per_point:  # the wind at this strip's own point: v - C w_k (same operations as va)
-            e = ENV_POINT_WIND + 3 * k
-            wa0 = v_b[0] - (C[0, 0] * env[e] + C[0, 1] * env[e + 1] + C[0, 2] * env[e + 2])
-            wa1 = v_b[1] - (C[1, 0] * env[e] + C[1, 1] * env[e + 1] + C[1, 2] * env[e + 2])
-            wa2 = v_b[2] - (C[2, 0] * env[e] + C[2, 1] * env[e + 1] + C[2, 2] * env[e + 2])
-        else:
-            wa0, wa1, wa2 = va0, va1, va2
-        # rows of C_i (component axes from body axes): Cx[k], Cy[k], Cz[k]
-        vx = Cx[k, 0] * wa0 + Cx[k, 1] * wa1 + Cx[k, 2] * wa2
-        vy = Cy[k, 0] * wa0 + Cy[k, 1] * wa1 + Cy[k, 2] * wa2
-        vz = Cz[k, 0] * wa0 + Cz[k, 1] * wa1 + Cz[k, 2] * wa2
-        wx = Cx[k, 0] * om0 + Cx[k, 1] * om1 + Cx[k, 2] * om2
-        wy = Cy[k, 0] * om0 + Cy[k, 1] * om1 + Cy[k, 2] * om2
-        wz = Cz[k, 0] * om0 + Cz[k, 1] * om1 + Cz[k, 2] * om2
-        # v_bar = C_i v + (C_i omega) x (r + u) + U s + (e_y x r) Psi eta, Eq. (5)
-        ux = vx + wy * rz - wz * ry + psidot * rz0
-        uy = vy + wz * rx - wx * rz
-        uz = vz + wx * ry - wy * rx + wdot - psidot * rx
-        w_rz[k] = rz
-        w_b[k] = fwd[k, 0] * ux + fwd[k, 1] * uy + fwd[k, 2] * uz  # forward component
-        w_an[k] = -(nrm[k, 0] * ux + nrm[k, 1] * uy + nrm[k, 2] * uz)  # flow from the lift side
-        w_u2[k] = ux * ux + uy * uy + uz * uz
-        w_alpha[k] = mt.twist_sign[k] * psi
-    for k in range(ns):  # --- pass 2: the local angle of attack, Eqs. (14), (17), (19), (21)
-        w_alpha[k] = np.arctan(w_an[k] / w_b[k]) + w_alpha[k]
+    w = base[6 + nq + nt:].reshape(_W_ROWS, n_pts)
     for k in range(n_pts):
-        # --- pass 3: the forces of every point, summed in the order of the points
-        rx, ry, rz0 = mt.rx[k], mt.ry[k], mt.rz[k]
-        if k < ns:
-            rz = w_rz[k]
-            b, an, alpha = w_b[k], w_an[k], w_alpha[k]
-            qcw = 0.5 * rho * w_u2[k] * mt.chord[k] * mt.width[k]
-            CL = (beta_c * (mt.CL0[k] + mt.CLa[k] * alpha) + G_ctrl[k, 0] * u[4] + G_ctrl[k, 1] * u[5]
-                  + G_ctrl[k, 2] * u[6])
-            lift = qcw * CL  # Eqs. (15), (17), (19), (21)
-            drag = qcw * (mt.CD0[k] + mt.CDa[k] * alpha)
-            if mt.aero_paper:  # Eqs. (13), (16), (18), (20) as written: force axes rotated by alpha, twist included
-                sa, ca = np.sin(alpha), np.cos(alpha)
-                cf = lift * sa - drag * ca
-                cn = lift * ca + drag * sa
-            else:  # lift perpendicular, drag parallel to the local in-plane inflow (b, an)
-                vp = np.sqrt(an * an + b * b)
-                cf = (lift * an - drag * b) / vp  # along fwd
-                cn = (lift * b + drag * an) / vp  # along nrm
-            fx = cf * fwd[k, 0] + cn * nrm[k, 0]
-            fy = cf * fwd[k, 1] + cn * nrm[k, 1]
-            fz = cf * fwd[k, 2] + cn * nrm[k, 2]
-            mac = qcw * mt.chord[k] * mt.Cm[k]  # section moment about the nose-up axis
-            mx, my, mz = mac * hinge[k, 0], mac * hinge[k, 1], mac * hinge[k, 2]
-        else:
-            # --- engine: thrust T_j along body x, i.e. C_i [T, 0, 0] in component axes
-            w_el = zero
-            for j in range(nq):
-                w_el += Ub[k, j] * qb[j]
-            rz = rz0 + w_el
-            T = u[mt.engine_pair[k - ns]]
-            fx, fy, fz = T * Cx[k, 0], T * Cy[k, 0], T * Cz[k, 0]
-            mx = my = mz = zero
-        # Eq. (12): F += C_i^T f, M += C_i^T ((r + u) x f + m), Q += U^T f_z, Theta += Psi^T (r x f + m)_y
-        mcx = ry * fz - rz * fy + mx
-        mcy = rz * fx - rx * fz + my
-        mcz = rx * fy - ry * fx + mz
-        for i in range(3):
-            F[i] += Cx[k, i] * fx + Cy[k, i] * fy + Cz[k, i] * fz
-            M[i] += Cx[k, i] * mcx + Cy[k, i] * mcy + Cz[k, i] * mcz
-        for j in range(nq):
-            Q[j] += Ub[k, j] * fz
-        t_y = rz0 * fx - rx * fz + my  # Theta uses the undeformed r (Eq. 12)
-        for j in range(nt):
-            Th[j] += Pt[k, j] * t_y
+        w[_W_EL, k] = w[_W_WDOT, k] = w[_W_PSI, k] = w[_W_PSIDOT, k] = zero
+    P = mt.PT  # the point arrays transposed, rows: C_i (9), U (nq), Psi (nt), fwd, nrm, hinge, G_ctrl (3 each)
+    iU, iP, iF = 9, 9 + nq, 9 + nq + nt
+    iN, iH, iG = iF + 3, iF + 6, iF + 9
+    rxs, rys, rzs = mt.rx, mt.ry, mt.rz
+    om0, om1, om2 = omega_b[0], omega_b[1], omega_b[2]
+    u4, u5, u6 = u[4], u[5], u[6]
+    # --- pass 1: the inflow of every aerodynamic strip at its quarter chord (and the bending of
+    # every point): the modal sums over j for all points side by side, each in the order of j
+    for j in range(nq):
+        qj, sj = qb[j], sb[j]
+        for k in range(n_pts):
+            w[_W_EL, k] += P[iU + j, k] * qj
+            w[_W_WDOT, k] += P[iU + j, k] * sj
+    for j in range(nt):
+        xj, ej = xi[j], eta[j]
+        for k in range(ns):
+            w[_W_PSI, k] += P[iP + j, k] * xj
+            w[_W_PSIDOT, k] += P[iP + j, k] * ej
+    if per_point:
+        for k in range(ns):
+            e = ENV_POINT_WIND + 3 * k
+            w[_W_WA0, k] = v_b[0] - (C[0, 0] * env[e] + C[0, 1] * env[e + 1] + C[0, 2] * env[e + 2])
+            w[_W_WA1, k] = v_b[1] - (C[1, 0] * env[e] + C[1, 1] * env[e + 1] + C[1, 2] * env[e + 2])
+            w[_W_WA2, k] = v_b[2] - (C[2, 0] * env[e] + C[2, 1] * env[e + 1] + C[2, 2] * env[e + 2])
+    else:
+        for k in range(ns):
+            w[_W_WA0, k], w[_W_WA1, k], w[_W_WA2, k] = va0, va1, va2
+    for k in range(ns):
+        rx, ry, rz0 = rxs[k], rys[k], rzs[k]
+        rz = rz0 + w[_W_EL, k]  # r + U q: bending moves the point along z_i
+        pd = w[_W_PSIDOT, k]
+        a0, a1, a2 = w[_W_WA0, k], w[_W_WA1, k], w[_W_WA2, k]
+        # rows of C_i (component axes from body axes)
+        vx = P[0, k] * a0 + P[1, k] * a1 + P[2, k] * a2
+        vy = P[3, k] * a0 + P[4, k] * a1 + P[5, k] * a2
+        vz = P[6, k] * a0 + P[7, k] * a1 + P[8, k] * a2
+        wx = P[0, k] * om0 + P[1, k] * om1 + P[2, k] * om2
+        wy = P[3, k] * om0 + P[4, k] * om1 + P[5, k] * om2
+        wz = P[6, k] * om0 + P[7, k] * om1 + P[8, k] * om2
+        # v_bar = C_i v + (C_i omega) x (r + u) + U s + (e_y x r) Psi eta, Eq. (5)
+        ux = vx + wy * rz - wz * ry + pd * rz0
+        uy = vy + wz * rx - wx * rz
+        uz = vz + wx * ry - wy * rx + w[_W_WDOT, k] - pd * rx
+        w[_W_RZ, k] = rz
+        w[_W_B, k] = P[iF + 0, k] * ux + P[iF + 1, k] * uy + P[iF + 2, k] * uz  # forward component
+        w[_W_AN, k] = -(P[iN + 0, k] * ux + P[iN + 1, k] * uy + P[iN + 2, k] * uz)  # flow from the lift side
+        w[_W_U2, k] = ux * ux + uy * uy + uz * uz
+        w[_W_ALPHA, k] = mt.twist_sign[k] * w[_W_PSI, k]
+    # --- pass 2: the local angle of attack, Eqs. (14), (17), (19), (21) (libm, point by point)
+    paper = mt.aero_paper
+    for k in range(ns):
+        alpha = np.arctan(w[_W_AN, k] / w[_W_B, k]) + w[_W_ALPHA, k]
+        w[_W_ALPHA, k] = alpha
+        if paper:
+            w[_W_SA, k], w[_W_CA, k] = np.sin(alpha), np.cos(alpha)
+    # --- pass 3: every point's force f and moment m in component axes, then its terms of Eq. (12)
+    for k in range(ns):
+        alpha = w[_W_ALPHA, k]
+        qcw = 0.5 * rho * w[_W_U2, k] * mt.chord[k] * mt.width[k]
+        CL = (beta_c * (mt.CL0[k] + mt.CLa[k] * alpha) + P[iG + 0, k] * u4 + P[iG + 1, k] * u5
+              + P[iG + 2, k] * u6)
+        w[_W_LIFT, k] = qcw * CL  # Eqs. (15), (17), (19), (21)
+        w[_W_DRAG, k] = qcw * (mt.CD0[k] + mt.CDa[k] * alpha)
+        w[_W_U2, k] = qcw * mt.chord[k] * mt.Cm[k]  # (in u2's place) the section moment about the nose-up axis
+    if paper:  # Eqs. (13), (16), (18), (20) as written: force axes rotated by alpha, twist included
+        for k in range(ns):
+            lift, drag, sa, ca = w[_W_LIFT, k], w[_W_DRAG, k], w[_W_SA, k], w[_W_CA, k]
+            w[_W_CF, k] = lift * sa - drag * ca
+            w[_W_CN, k] = lift * ca + drag * sa
+    else:  # lift perpendicular, drag parallel to the local in-plane inflow (b, an)
+        for k in range(ns):
+            lift, drag, b, an = w[_W_LIFT, k], w[_W_DRAG, k], w[_W_B, k], w[_W_AN, k]
+            vp = np.sqrt(an * an + b * b)
+            w[_W_CF, k] = (lift * an - drag * b) / vp  # along fwd
+            w[_W_CN, k] = (lift * b + drag * an) / vp  # along nrm
+    for k in range(ns):
+        cf, cn, mac = w[_W_CF, k], w[_W_CN, k], w[_W_U2, k]
+        fx = cf * P[iF + 0, k] + cn * P[iN + 0, k]
+        fy = cf * P[iF + 1, k] + cn * P[iN + 1, k]
+        fz = cf * P[iF + 2, k] + cn * P[iN + 2, k]
+        mx, my, mz = mac * P[iH + 0, k], mac * P[iH + 1, k], mac * P[iH + 2, k]  # section moment
+        _point_terms(w, P, k, fx, fy, fz, mx, my, mz, rxs[k], rys[k], rzs[k], w[_W_RZ, k])
+    for k in range(ns, n_pts):  # engines: thrust T_j along body x, i.e. C_i [T, 0, 0] in component axes
+        T = u[mt.engine_pair[k - ns]]
+        _point_terms(w, P, k, T * P[0, k], T * P[3, k], T * P[6, k], zero, zero, zero, rxs[k], rys[k], rzs[k],
+                     rzs[k] + w[_W_EL, k])
+    # --- the sums over the points, in their order (each from zero, in registers, several
+    # independent sums side by side)
+    f0 = f1 = f2 = m0 = m1 = m2 = zero
+    for k in range(n_pts):
+        f0 += w[_W_TF0, k]
+        f1 += w[_W_TF1, k]
+        f2 += w[_W_TF2, k]
+        m0 += w[_W_TM0, k]
+        m1 += w[_W_TM1, k]
+        m2 += w[_W_TM2, k]
+    F[0], F[1], F[2], M[0], M[1], M[2] = f0, f1, f2, m0, m1, m2
+    _weighted_sums(P, iU, nq, w, _W_FZ, zero, Q)
+    _weighted_sums(P, iP, nt, w, _W_TY, zero, Th)
     # --- gravity, Eq. (22): g in body axes is the third column of C times g; in place, the
     # operations of F + m g_b, s = s0 + S1 q, M + s x g_b, Q + GQ g_b, Theta + GT g_b (the sums
     # of _matvec: from 0 + 0 x_0, left to right)
@@ -465,6 +512,45 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     for j in range(nt):
         Th[j] = Th[j] + ((0.0 + 0.0 * gb0) + mt.GT[j, 0] * gb0 + mt.GT[j, 1] * gb1 + mt.GT[j, 2] * gb2)
     return F, M, Q, Th
+
+
+def _point_terms(w, P, k, fx, fy, fz, mx, my, mz, rx, ry, rz0, rz):
+    """Point k's terms of Eq. (12) into the scratch rows of :func:`_loads` from its force f and
+    moment m (component axes) at r (rz: deformed): C_i^T f, C_i^T ((r + u) x f + m), f_z and
+    (r x f + m)_y with the undeformed r (Theta, Eq. 12)."""
+    mcx = ry * fz - rz * fy + mx
+    mcy = rz * fx - rx * fz + my
+    mcz = rx * fy - ry * fx + mz
+    w[_W_TF0, k] = P[0, k] * fx + P[3, k] * fy + P[6, k] * fz
+    w[_W_TF1, k] = P[1, k] * fx + P[4, k] * fy + P[7, k] * fz
+    w[_W_TF2, k] = P[2, k] * fx + P[5, k] * fy + P[8, k] * fz
+    w[_W_TM0, k] = P[0, k] * mcx + P[3, k] * mcy + P[6, k] * mcz
+    w[_W_TM1, k] = P[1, k] * mcx + P[4, k] * mcy + P[7, k] * mcz
+    w[_W_TM2, k] = P[2, k] * mcx + P[5, k] * mcy + P[8, k] * mcz
+    w[_W_FZ, k] = fz
+    w[_W_TY, k] = rz0 * fx - rx * fz + my
+
+
+def _weighted_sums(A, a0, nr, X, r, zero, out):
+    """out[j] = sum over k of A[a0 + j, k] X[r, k] for j < nr, each from ``zero`` in the order of
+    k, four rows side by side (independent chains overlap)."""
+    n = A.shape[1]
+    for j0 in range(0, nr, 4):
+        j1, j2, j3 = min(j0 + 1, nr - 1), min(j0 + 2, nr - 1), min(j0 + 3, nr - 1)
+        s0 = s1 = s2 = s3 = zero
+        for k in range(n):
+            xk = X[r, k]
+            s0 += A[a0 + j0, k] * xk
+            s1 += A[a0 + j1, k] * xk
+            s2 += A[a0 + j2, k] * xk
+            s3 += A[a0 + j3, k] * xk
+        out[j0] = s0
+        if j0 + 1 < nr:
+            out[j1] = s1
+        if j0 + 2 < nr:
+            out[j2] = s2
+        if j0 + 3 < nr:
+            out[j3] = s3
 
 
 def _row_dot(A, i, x):
@@ -761,7 +847,7 @@ as one: it holds only compiled functions (no state, nothing a caller can change 
 see: the functions take every input as an argument), it is set once and never replaced, and
 building it twice would only compile twice.  It is a memo so that every caller shares numba's
 in-memory dispatchers instead of each loading the on-disk cache again (~0.5 s)."""
-_KERNEL_FUNCTIONS = ("euler_dcm", "_dcm", "_cross", "_matvec", "_row_dot", "_solve_spd", "_omega_rows_flat", "_omega_rows",
+_KERNEL_FUNCTIONS = ("euler_dcm", "_dcm", "_cross", "_matvec", "_row_dot", "_point_terms", "_weighted_sums", "_solve_spd", "_omega_rows_flat", "_omega_rows",
                      "_omega_rows_gradient", "mass_matrix", "mass_factor", "mass_solve", "kinetic_gradient", "_loads",
                      "euler_rates", "generalized_forces", "_xdot", "rhs", "velocities", "rhs_quasi_rigid",
                      "rhs_restrained", "_mass_rate_times_velocity", "accelerations", "rk4_trajectory", "rk4_steps", "motion",
