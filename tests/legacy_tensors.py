@@ -10,8 +10,13 @@ from collections import namedtuple
 
 import numpy as np
 
+from hale_sitl.model.tensors import ModelTensors
+
 LEGACY_FIELDS = ("Pt", "fwd", "nrm", "hinge", "G_ctrl")
-_TYPES: dict = {}
+LegacyModelTensors = namedtuple("LegacyModelTensors", ModelTensors._fields + LEGACY_FIELDS)
+"""A class importable by name: numba pickles the argument types into its on-disk cache index, and
+a class made inside a function cannot be pickled (the reference kernels compiled again in every run,
+~30 s of the kernel test)."""
 
 
 def legacy_tensors(mt):
@@ -21,7 +26,4 @@ def legacy_tensors(mt):
     rows = lambda a, b, n: np.ascontiguousarray(mt.PT[a:b, :n].T)  # noqa: E731
     extra = (rows(9 + nq, i_f, mt.PT.shape[1]), rows(i_f, i_f + 3, ns), rows(i_f + 3, i_f + 6, ns),
              rows(i_f + 6, i_f + 9, ns), rows(i_f + 9, i_f + 12, ns))
-    cls = _TYPES.get(type(mt))
-    if cls is None:
-        cls = _TYPES[type(mt)] = namedtuple("LegacyModelTensors", mt._fields + LEGACY_FIELDS)
-    return cls(*mt, *extra)
+    return LegacyModelTensors(*mt, *extra)

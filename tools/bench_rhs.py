@@ -17,6 +17,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench import per_call_us, rhs_in_kernel_us  # noqa: E402  (tools/bench.py, the same measures)
+from bench_rhs_ab import loops  # noqa: E402
 
 
 def _best_us(many, args, n):
@@ -44,36 +45,8 @@ def main() -> int:
     x, u, env = plant.x.copy(), plant.trim.u0.copy(), plant.env.copy()
     x = x + np.random.default_rng(1).normal(size=x.size) * 1e-3  # a generic state (no exact zeros)
     V = k.velocities(x, mt)
-    loads, factor, solve, kgrad, xdot_f, motion = (k._loads, k.mass_factor, k.mass_solve, k.kinetic_gradient,
-                                                    k._xdot, k.motion)
-    dcm = k._dcm
-    iq, ip, it = mt.i_q, mt.i_p, mt.i_theta
-    nb2, nt2 = mt.nb2, mt.nt2
-
-    @numba.njit
-    def m_loads(x, V, u, env, mt, n):
-        s = 0.0
-        C = dcm(np.cos(x[it]), np.sin(x[it]), np.cos(x[it + 1]), np.sin(x[it + 1]), np.cos(x[it + 2]),
-                np.sin(x[it + 2]))
-        for _ in range(n):
-            F, M, Q, Th = loads(C, V[0:3], V[3:6], x[iq:iq + nb2], V[6:6 + nb2], x[iq + nb2:iq + nb2 + nt2],
-                                V[6 + nb2:], u, env, mt)
-            s += F[0]
-        return s
-
-    @numba.njit
-    def m_factor_solve(x, mt, n):
-        s = 0.0
-        for _ in range(n):
-            s += solve(factor(x[iq:iq + nb2], mt), x[ip:], mt)[0]
-        return s
-
-    @numba.njit
-    def m_kgrad(x, V, mt, n):
-        s = 0.0
-        for _ in range(n):
-            s += kgrad(x[iq:iq + nb2], V, mt)[0]
-        return s
+    xdot_f, motion = k._xdot, k.motion
+    parts = loops(k, mt)  # _loads, factor + solve, dT/dq: the calls tools/bench_rhs_ab.py times
 
     @numba.njit
     def m_xdot(x, V, u, env, mt, n):
@@ -103,9 +76,9 @@ def main() -> int:
            "load": list(os.getloadavg()),
            "rhs_us": round(rhs_in_kernel_us(k, x, u, env, mt, n), 3),
            "xdot_us": _best_us(m_xdot, (x, V, u, env, mt), n),
-           "loads_us": _best_us(m_loads, (x, V, u, env, mt), n),
-           "factor_solve_us": _best_us(m_factor_solve, (x, mt), n),
-           "kinetic_gradient_us": _best_us(m_kgrad, (x, V, mt), n),
+           "loads_us": _best_us(parts["_loads"], (x, V, u, env, mt), n),
+           "factor_solve_us": _best_us(parts["factor_solve"], (x, V, u, env, mt), n),
+           "kinetic_gradient_us": _best_us(parts["kinetic_gradient"], (x, V, u, env, mt), n),
            "motion_us": _best_us(m_motion, (x, u, env, mt), n // 2),
            "strip_trig_60_us": _best_us(m_trig, (np.linspace(-0.2, 0.2, mt.n_strips),), n)}
     res["period_us"] = period_us(plant)
