@@ -10,6 +10,7 @@ from collections import namedtuple
 
 import numpy as np
 
+from hale_sitl.model.dynamics import point_rows
 from hale_sitl.model.tensors import ModelTensors
 
 LEGACY_FIELDS = ("Pt", "fwd", "nrm", "hinge", "G_ctrl")
@@ -21,9 +22,9 @@ a class made inside a function cannot be pickled (the reference kernels compiled
 
 def legacy_tensors(mt):
     """``mt`` with the fields :data:`LEGACY_FIELDS` back (contiguous, point index first)."""
-    nq, nt, ns = mt.nb2, mt.nt2, mt.n_strips
-    i_f = 9 + nq + nt
+    ns = mt.n_strips
+    _, i_psi, i_fwd, i_nrm, i_hinge, i_ctrl, n_rows = point_rows(mt.nb2, mt.nt2)
     rows = lambda a, b, n: np.ascontiguousarray(mt.PT[a:b, :n].T)  # noqa: E731
-    extra = (rows(9 + nq, i_f, mt.PT.shape[1]), rows(i_f, i_f + 3, ns), rows(i_f + 3, i_f + 6, ns),
-             rows(i_f + 6, i_f + 9, ns), rows(i_f + 9, i_f + 12, ns))
+    extra = (rows(i_psi, i_fwd, mt.PT.shape[1]), rows(i_fwd, i_nrm, ns), rows(i_nrm, i_hinge, ns),
+             rows(i_hinge, i_ctrl, ns), rows(i_ctrl, n_rows, ns))
     return LegacyModelTensors(*mt, *extra)

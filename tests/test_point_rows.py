@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from hale_sitl.model import tensors
+from hale_sitl.model.dynamics import point_rows
 from hale_sitl.model.model import FlexibleAircraft
 from hale_sitl.model.shapes import ModeShapes
 
@@ -19,6 +20,8 @@ def test_point_rows_are_the_points_arrays():
     mt, layout, ac = fa.tensors, fa.layout, fa.aircraft
     n, nq, nt, ns = mt.rx.shape[0], mt.nb2, mt.nt2, mt.n_strips
     P = mt.PT
+    # the order the kernel reads (dynamics.point_rows), written out here as the test's own statement
+    assert point_rows(nq, nt) == (9, 9 + nq, 9 + nq + nt, 12 + nq + nt, 15 + nq + nt, 18 + nq + nt, 21 + nq + nt)
     assert P.shape == (9 + nq + nt + 12, n) and P.flags.c_contiguous
     for a, rows in enumerate((mt.Cx, mt.Cy, mt.Cz)):
         for b in range(3):

@@ -328,6 +328,17 @@ def kinetic_gradient(qb, V, mt):
     return g
 
 
+def point_rows(nq, nt):
+    """The first row of each block of ``ModelTensors.PT`` (the point arrays with the point index
+    last; :func:`hale_sitl.model.tensors.build_tensors` fills them at these rows), and the row count:
+    C_i (9 rows, from row 0), then U (nq), Psi (nt), fwd, nrm, hinge and G_ctrl (3 each) ->
+    (i_U, i_Psi, i_fwd, i_nrm, i_hinge, i_ctrl, n_rows).  The one place that knows the order."""
+    i_U = 9
+    i_Psi = i_U + nq
+    i_fwd = i_Psi + nt
+    return i_U, i_Psi, i_fwd, i_fwd + 3, i_fwd + 6, i_fwd + 9, i_fwd + 12
+
+
 # the scratch rows of _loads, w[row, point]: the modal sums U q, U s, Psi xi, Psi eta; the air velocity
 # at the strip (body axes); the deformed z, forward and normal inflow, |v_bar|^2 (then the section
 # moment), the angle of attack, its sine and cosine; lift, drag and the force along fwd and nrm; each
@@ -395,8 +406,7 @@ def _loads(C, v_b, omega_b, qb, sb, xi, eta, u, env, mt):
     for k in range(n_pts):
         w[_W_EL, k] = w[_W_WDOT, k] = w[_W_PSI, k] = w[_W_PSIDOT, k] = zero
     P = mt.PT  # the point arrays transposed, rows: C_i (9), U (nq), Psi (nt), fwd, nrm, hinge, G_ctrl (3 each)
-    iU, iP, iF = 9, 9 + nq, 9 + nq + nt
-    iN, iH, iG = iF + 3, iF + 6, iF + 9
+    iU, iP, iF, iN, iH, iG, _ = point_rows(nq, nt)
     rxs, rys, rzs = mt.rx, mt.ry, mt.rz
     om0, om1, om2 = omega_b[0], omega_b[1], omega_b[2]
     u4, u5, u6 = u[4], u[5], u[6]
@@ -847,7 +857,7 @@ as one: it holds only compiled functions (no state, nothing a caller can change 
 see: the functions take every input as an argument), it is set once and never replaced, and
 building it twice would only compile twice.  It is a memo so that every caller shares numba's
 in-memory dispatchers instead of each loading the on-disk cache again (~0.5 s)."""
-_KERNEL_FUNCTIONS = ("euler_dcm", "_dcm", "_cross", "_matvec", "_row_dot", "_point_terms", "_weighted_sums", "_solve_spd", "_omega_rows_flat", "_omega_rows",
+_KERNEL_FUNCTIONS = ("point_rows", "euler_dcm", "_dcm", "_cross", "_matvec", "_row_dot", "_point_terms", "_weighted_sums", "_solve_spd", "_omega_rows_flat", "_omega_rows",
                      "_omega_rows_gradient", "mass_matrix", "mass_factor", "mass_solve", "kinetic_gradient", "_loads",
                      "euler_rates", "generalized_forces", "_xdot", "rhs", "velocities", "rhs_quasi_rigid",
                      "rhs_restrained", "_mass_rate_times_velocity", "accelerations", "rk4_trajectory", "rk4_steps", "motion",

@@ -24,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .aircraft import Aircraft, AircraftError
+from .dynamics import point_rows
 from .layout import StateLayout
 from .shapes import ModeShapes
 
@@ -107,8 +108,9 @@ class ModelTensors(NamedTuple):
     kg_rows: np.ndarray  # (2nb (2nb + 1) / 2 + 2nb,) int
     # the loaded points' arrays transposed (quantity first, point last, contiguous) for the loops of
     # dynamics._loads that run over the points innermost, in one array (each field is one more
-    # argument of every kernel call, measurably slower): rows 3 a + b: C_i[a, b]; then Ub.T (2nb
-    # rows), Pt.T (2nt), fwd.T, nrm.T, hinge.T, G_ctrl.T (3 rows each, zero for the engines): Pt the
+    # argument of every kernel call, measurably slower), at the rows of dynamics.point_rows (the one
+    # place that knows their order): rows 3 a + b: C_i[a, b]; then Ub.T (2nb rows), Pt.T (2nt), fwd.T,
+    # nrm.T, hinge.T, G_ctrl.T (3 rows each, zero for the engines): Pt the
     # torsion shape at the point, fwd the chordwise forward unit vector (component axes), nrm the
     # zero-incidence lift direction, hinge = fwd x nrm the nose-up axis, G_ctrl the lift-coefficient
     # increment per (dhat_a, dhat_e, dhat_r).  (The kernel's argument is the whole tuple on every
@@ -388,8 +390,9 @@ def build_tensors(ac: Aircraft, layout: StateLayout) -> ModelTensors:
             points.append((ac.C_r if side == RIGHT else ac.C_l, r, ub, pt))
     C_all = np.array([p[0] for p in points])
     r_all = np.array([p[1] for p in points])
+    U_all = np.array([p[2] for p in points]).reshape(len(points), 2 * nb)
+    Psi_all = np.array([p[3] for p in points]).reshape(len(points), 2 * nt)
     arr = lambda key: np.array([s[key] for s in strips], dtype=float)  # noqa: E731
-    fwd, nrm = arr("fwd"), arr("nrm")
     return ModelTensors(
         nb2=2 * nb, nt2=2 * nt, nV=layout.n_velocity,
         K_b=K_b, K_t=K_t, D_b=c * K_b, D_t=c * K_t,
@@ -398,7 +401,7 @@ def build_tensors(ac: Aircraft, layout: StateLayout) -> ModelTensors:
         Cx=np.ascontiguousarray(C_all[:, 0, :]), Cy=np.ascontiguousarray(C_all[:, 1, :]),
         Cz=np.ascontiguousarray(C_all[:, 2, :]),
         rx=r_all[:, 0].copy(), ry=r_all[:, 1].copy(), rz=r_all[:, 2].copy(),
-        Ub=np.array([p[2] for p in points]).reshape(len(points), 2 * nb),
+        Ub=U_all,
         n_strips=len(strips), width=arr("width"), chord=arr("chord"), twist_sign=arr("twist"),
         CL0=arr("CL0"), CLa=arr("CLa"), CD0=arr("CD0"), CDa=arr("CDa"), Cm=arr("Cm"),
         engine_pair=np.array([e.pair - 1 for e in ac.engines] * 2, dtype=np.int64),
@@ -406,18 +409,25 @@ def build_tensors(ac: Aircraft, layout: StateLayout) -> ModelTensors:
         **_kernel_offsets(layout), **_constant_block_factor(M0, layout),
         aero_paper=int(ac.aero_model == "paper"),
         kg_rows=np.array([j * nq + k for j in range(nq) for k in range(j, nq)] + list(range(nq)), dtype=np.int64),
-        **_transposed(C_all, points, fwd, nrm, np.array([s["ctrl"] for s in strips]), nb, nt),
+        PT=_transposed(C_all, U_all, Psi_all, arr("fwd"), arr("nrm"), arr("ctrl")),
     )
 
 
-def _transposed(C_all, points, fwd, nrm, G_ctrl, nb, nt) -> dict:
-    """``ModelTensors.PT``: the point arrays with the point index last."""
-    n = len(points)
-    Ub = np.array([p[2] for p in points]).reshape(n, 2 * nb)
-    Pt = np.array([p[3] for p in points]).reshape(n, 2 * nt)
-    strips = np.zeros((12, n))  # fwd, nrm, hinge, G_ctrl of the strips (the first points)
-    strips[:, :fwd.shape[0]] = np.concatenate((fwd.T, nrm.T, np.cross(fwd, nrm).T, np.asarray(G_ctrl, float).T))
-    return dict(PT=np.ascontiguousarray(np.concatenate((C_all.reshape(n, 9).T, Ub.T, Pt.T, strips))))
+def _transposed(C_all, U_all, Psi_all, fwd, nrm, G_ctrl) -> np.ndarray:
+    """``ModelTensors.PT``: the point arrays with the point index last, at the rows of
+    :func:`~hale_sitl.model.dynamics.point_rows` (the strips' axes and control derivatives in the
+    columns of the strips, the first points; zero for the engines)."""
+    n, ns = C_all.shape[0], fwd.shape[0]
+    i_U, i_Psi, i_fwd, i_nrm, i_hinge, i_ctrl, n_rows = point_rows(U_all.shape[1], Psi_all.shape[1])
+    PT = np.zeros((n_rows, n))
+    PT[0:i_U] = C_all.reshape(n, 9).T
+    PT[i_U:i_Psi] = U_all.T
+    PT[i_Psi:i_fwd] = Psi_all.T
+    PT[i_fwd:i_nrm, :ns] = fwd.T
+    PT[i_nrm:i_hinge, :ns] = nrm.T
+    PT[i_hinge:i_ctrl, :ns] = np.cross(fwd, nrm).T
+    PT[i_ctrl:n_rows, :ns] = G_ctrl.T
+    return PT
 
 
 def _kernel_offsets(layout: StateLayout) -> dict:
