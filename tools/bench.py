@@ -487,38 +487,20 @@ class _StageTimer:
         setattr(owner, name, timed)
 
 
-def plant_live_stages(feedback: str, sim_s: float) -> dict:
-    """The plant's per-period cost in a live ``fly --fast`` (this process is the plant: the
-    ``hale-sitl plant --lockstep`` of ``fly``; the bundled autopilot a subprocess as ``fly``
-    starts it), split by the run loop's stages in thread CPU time [us per period]: ``step``
-    (Plant.step), ``send`` (the period's messages built, encoded, the datagram sent, the sent
-    frames' tlog records), of it ``sendto`` and ``tlog_sent``, ``truth_rows`` (the previous
-    step's rows, written while the autopilot computes), ``wait`` (the lockstep wait: spin, receive,
-    parse, decode; its wall time too), of it ``handle`` (the answer to an ActuatorCommand) and
-    ``tlog_received``.  ``critical`` = step + send - tlog_sent + handle: what the autopilot waits
-    for besides its own work and the socket; ``off_path`` = truth rows + tlog."""
+def live_plant(feedback: str, sim_s: float, argv_extra=()) -> tuple[int, dict]:
+    """Run the plant of ``fly --fast --no-gcs --feedback FEEDBACK`` in this process (``hale-sitl plant
+    --lockstep``, as ``fly`` starts it) for ``sim_s`` simulated seconds against the bundled autopilot
+    in a subprocess, as ``fly`` starts it: (exit code, the plant's summary).  Wrap what is to be
+    measured before calling."""
     import threading
 
     from hale_sitl import cli, cli_fly
-    from hale_sitl.mavlink import hil as hil_mod, tlog as tlog_mod, transport as tr_mod
-    from hale_sitl.runtime import loop as loop_mod, plant as plant_mod
 
-    timer = _StageTimer()
-    timer.wrap(plant_mod.Plant, "step", "step")
-    timer.wrap(plant_mod.Plant, "commit_truth", "truth_rows")
-    timer.wrap(loop_mod.RunLoop, "_send", "send")
-    timer.wrap(loop_mod.RunLoop, "_lockstep_command", "wait")
-    timer.wrap(loop_mod.RunLoop, "run", "run")
-    timer.wrap(hil_mod.HilLink, "_handle", "handle")
-    timer.wrap(tr_mod.UdpServerTransport, "_send_to", "sendto")
-    timer.wrap(tlog_mod.TlogWriter, "write", "tlog_write")
-    timer.wrap(tlog_mod.TlogWriter, "write_many", "tlog_write_many")
-    timer.wrap(tlog_mod.TlogWriter, "write_received_many", "tlog_received")
     gains = cli_fly._gains_path(argparse.Namespace(gains=None, aircraft=None, modes=(2, 2), altitude=18000.0))
     with tempfile.TemporaryDirectory() as d:
         ready = Path(d) / "ready.json"
         argv = ["plant", "--hil", "udpin:127.0.0.1:0", "--lockstep", "--ready-file", str(ready), "--log-dir", d,
-                "--duration", repr(sim_s)] + (["--no-truth"] if feedback == "estimated" else [])
+                "--duration", repr(sim_s)] + (["--no-truth"] if feedback == "estimated" else []) + list(argv_extra)
         procs = []
 
         def autopilot():
@@ -544,6 +526,35 @@ def plant_live_stages(feedback: str, sim_s: float) -> dict:
         if code != 0:
             raise RuntimeError(f"the plant exited {code}: {err.getvalue()[-2000:]}")
         summary = json.loads((Path(d) / "plant-summary.json").read_text())
+    return code, summary
+
+
+def plant_live_stages(feedback: str, sim_s: float) -> dict:
+    """The plant's per-period cost in a live ``fly --fast`` (this process is the plant: the
+    ``hale-sitl plant --lockstep`` of ``fly``; the bundled autopilot a subprocess as ``fly``
+    starts it), split by the run loop's stages in thread CPU time [us per period]: ``step``
+    (Plant.step), ``send`` (the period's messages built, encoded, the datagram sent, the sent
+    frames' tlog records), of it ``sendto`` and ``tlog_sent``, ``truth_rows`` (the previous
+    step's rows, written while the autopilot computes), ``wait`` (the lockstep wait: spin, receive,
+    parse, decode; its wall time too), of it ``handle`` (the answer to an ActuatorCommand) and
+    ``tlog_received``.  ``critical`` = step + send - tlog_sent + handle: what the autopilot waits
+    for besides its own work and the socket; ``off_path`` = truth rows + tlog.  (The window from
+    the answer to the next datagram, stage by stage: tools/bench_plant_side.py.)"""
+    from hale_sitl.mavlink import hil as hil_mod, tlog as tlog_mod, transport as tr_mod
+    from hale_sitl.runtime import loop as loop_mod, plant as plant_mod
+
+    timer = _StageTimer()
+    timer.wrap(plant_mod.Plant, "step", "step")
+    timer.wrap(plant_mod.Plant, "commit_truth", "truth_rows")
+    timer.wrap(loop_mod.RunLoop, "_send", "send")
+    timer.wrap(loop_mod.RunLoop, "_lockstep_command", "wait")
+    timer.wrap(loop_mod.RunLoop, "run", "run")
+    timer.wrap(hil_mod.HilLink, "_handle", "handle")
+    timer.wrap(tr_mod.UdpServerTransport, "_send_to", "sendto")
+    timer.wrap(tlog_mod.TlogWriter, "write", "tlog_write")
+    timer.wrap(tlog_mod.TlogWriter, "write_many", "tlog_write_many")
+    timer.wrap(tlog_mod.TlogWriter, "write_received_many", "tlog_received")
+    code, summary = live_plant(feedback, sim_s)
     n = max(timer.calls["step"], 1)
     us = {k: round(v / n * 1e6, 1) for k, v in timer.cpu.items()}
     us["tlog_sent"] = round(us.pop("tlog_write") + us.pop("tlog_write_many"), 1)

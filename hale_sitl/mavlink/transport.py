@@ -206,6 +206,26 @@ class Transport:
                 return
             self._mav.send(msg)  # no peer yet: counted and logged, sent nowhere
             return
+        coalesce = self._coalesce
+        if coalesce is not None and len(targets) == 1:
+            # a period's message in a coalesced block (every HIL message of the lockstep loop): what
+            # the general loop below does through _emit / _out / _record, in one place
+            p = targets[0]
+            mav = self._packers.get(p) or self._packer(p)
+            buf = bytes(msg.pack(mav))  # (bytes: no copy of a fast frame)
+            mav.seq = (mav.seq + 1) % 256
+            mav.total_packets_sent += 1
+            mav.total_bytes_sent += len(buf)
+            chunks = coalesce.get(p)
+            if chunks is None:
+                coalesce[p] = [buf]
+            else:
+                chunks.append(buf)
+            self._recorded = True
+            self.counters.sent += 1
+            if self.tlog is not None:
+                self._tlog_pending.append((self.time_s, buf))
+            return
         for p in targets:
             mav = self._packers.get(p) or self._packer(p)
             # pymavlink's MAVLink.send (no send callback is ever set here), then straight to _emit
@@ -277,8 +297,24 @@ class Transport:
                 self._send_to(b"".join(chunks), peer)
             # the tlog records of the block after the datagram: off the receiver's critical path
             logged, self._tlog_pending = self._tlog_pending, []
+            if logged:
+                self._log_sent(logged)
+
+    def _log_sent(self, logged: list) -> None:
+        """The tlog records of a coalesced block's frames, ``(time_s, frame)`` in order: one
+        :meth:`TlogWriter.write_many` per run of frames with the same stamp (the records of a
+        ``write`` each)."""
+        tlog = self.tlog
+        many = getattr(tlog, "write_many", None)
+        if many is None:
             for t, packet in logged:
-                self.tlog.write(t, packet)
+                tlog.write(t, packet)
+            return
+        start = 0
+        for i in range(1, len(logged) + 1):
+            if i == len(logged) or logged[i][0] != logged[start][0]:
+                many(logged[start][0], [packet for _, packet in logged[start:i]])
+                start = i
 
     def _targets(self, peer) -> list:
         """Peers a message for ``peer`` (None: all) goes to."""

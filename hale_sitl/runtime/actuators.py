@@ -150,6 +150,7 @@ class ActuatorModel:
         is_thrust[THRUST] = True
         self.lower = np.where(is_thrust, 0.0, -1.0)
         self.upper = np.ones(N_INPUTS)
+        self._bounds = (self.lower.tolist(), self.upper.tolist())  # set_command's in-range test
         self.tau = np.where(is_thrust, thrust_tau_s, surface_tau_s)
         self.rate = np.where(is_thrust, thrust_rate, surface_rate) * scale
         self.u = np.array(u0, dtype=float)
@@ -178,6 +179,19 @@ class ActuatorModel:
 
         Returns the clamped command now held.
         """
+        if type(controls) is np.ndarray and controls.ndim == 1 and controls.size >= N_INPUTS:
+            # every period's answer (a decoded HIL_ACTUATOR_CONTROLS): the channels in range, as Python
+            # floats, need neither the NaN nor the clip pass (a NaN fails the comparisons: the full path)
+            c = controls[:N_INPUTS].astype(float)  # (a copy)
+            lo, hi = self._bounds
+            values = c.tolist()
+            if (lo[0] <= values[0] <= hi[0] and lo[1] <= values[1] <= hi[1] and lo[2] <= values[2] <= hi[2]
+                    and lo[3] <= values[3] <= hi[3] and lo[4] <= values[4] <= hi[4] and lo[5] <= values[5] <= hi[5]
+                    and lo[6] <= values[6] <= hi[6]):
+                self.counters.commands += 1
+                self.command = c
+                self.target = c * self.scale
+                return c
         c = np.asarray(controls, dtype=float).ravel()
         if c.size < N_INPUTS:
             raise ValueError(f"command has {c.size} channels, need {N_INPUTS} ({', '.join(INPUT_NAMES)})")
@@ -202,6 +216,7 @@ class ActuatorModel:
             with np.errstate(divide="ignore", over="ignore"):
                 self._k = np.where(self.tau > 0, -np.expm1(-h_s / np.maximum(self.tau, 1e-300)), 1.0)
             self._h, self._dmax = h_s, self.rate * h_s
+            self._dmin = -self._dmax
         return self._k, self._dmax
 
     def first_fault_after(self, time_s: float) -> float:
@@ -214,10 +229,12 @@ class ActuatorModel:
         """Move the inputs one step ``h_s`` [s] towards the target; returns the
         inputs of Eq. (43) the equations see over the step.  ``time_s``: the
         simulation time at the start of the step [s], for the faults."""
-        self.lag_factors(h_s)
-        active = [f for f in self.faults if time_s is not None and f.active(time_s)]
+        if h_s != self._h:
+            self.lag_factors(h_s)
+        active = [f for f in self.faults if time_s is not None and f.active(time_s)] if self.faults else None
         if not active:
-            du = np.clip(self._k * (self.target - self.u), -self._dmax, self._dmax)
+            # np.clip's numbers (min(max(x, lo), hi)) without its Python wrapper
+            du = np.minimum(np.maximum(self._k * (self.target - self.u), self._dmin), self._dmax)
             self.u = self.u + du
             return self.u
         target = self.target.copy()

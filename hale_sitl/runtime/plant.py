@@ -191,9 +191,9 @@ class PlantOutput:
         first time they are read, then kept (:meth:`Plant.step`'s compiled path: the same records,
         none of their cost in a period that sends neither, e.g. ``--no-truth``)."""
         out = object.__new__(cls)
-        for name, value in fields.items():
-            object.__setattr__(out, name, value)
-        object.__setattr__(out, "_build", {"truth": truth, "elastic": elastic})
+        d = out.__dict__  # (what object.__setattr__ of each field sets, in one call)
+        d.update(fields)
+        d["_build"] = {"truth": truth, "elastic": elastic}
         return out
 
     def __getattr__(self, name):  # only for an attribute not set: a lazy record's first read
@@ -718,7 +718,7 @@ class Plant:
             v_r, w_r = V_r[sl_v], V_r[sl_w]
             g_b = C_r @ np.array([0.0, 0.0, g_n])
             motion = [Vd_r[sl_v].tolist(), w_r.tolist(), v_r.tolist(), Vd_r[sl_w].tolist(), g_b.tolist()]
-            xc, Vc = np.array(x_r, dtype=float), np.array(V_r, dtype=float)
+            xc, Vc = x_r, V_r  # (this record's own copies: its arrays are views of them)
             q_r, q_l = xc[sl_q_r], xc[sl_q_l]
             true = np.array([s._tip_specific_force_z(None, "r", q_r, Vc[sl_s_r], Vd_r[sl_s_r], motion),
                              s._tip_specific_force_z(None, "l", q_l, Vc[sl_s_l], Vd_r[sl_s_l], motion),
