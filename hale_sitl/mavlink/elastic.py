@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -163,12 +164,17 @@ def _float_list(a) -> list:
     return np.asarray(a, dtype=float).ravel().tolist()
 
 
+_ARRAYS_OF = operator.attrgetter(*(name for name, _ in ELASTIC_ARRAYS))
+_HEADER_OF = operator.attrgetter(*ELASTIC_HEADER[2:])
+
+
 def elastic_values(sample: ElasticSample) -> list:
     """The floats of :func:`pack_elastic` as Python floats, without the intermediate arrays, zero-padded
     to whole messages (what :func:`encode_elastic` sends)."""
-    arrays = [_float_list(getattr(sample, name)) for name, _ in ELASTIC_ARRAYS]
+    arrays = [_float_list(a) for a in _ARRAYS_OF(sample)]
     nb, nt = _counts_of([len(a) for a in arrays])
-    values = [float(nb), float(nt)] + [float(getattr(sample, n)) for n in ELASTIC_HEADER[2:]]
+    values = [float(nb), float(nt)]
+    values += map(float, _HEADER_OF(sample))
     for a in arrays:
         values += a
     n_msgs = max(1, math.ceil(len(values) / FLOATS_PER_MESSAGE))

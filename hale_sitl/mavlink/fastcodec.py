@@ -379,7 +379,8 @@ def fields_packer(cls):
     parts = []
     for name in cls.ordered_fieldnames:
         n = lengths[name]
-        parts.extend([f"a_{name}[{i}]" for i in range(n)] if n and name not in chars else [f"a_{name}"])
+        # an array's first n items (fewer: an error, as an index would raise), unpacked in C
+        parts.append(f"*a_{name}[:{n}]" if n and name not in chars else f"a_{name}")
     args = ", ".join(f"a_{name}" for name in cls.fieldnames)
     ns = {"S": layout.struct.pack, "P": PayloadMessage, "L": layout}
     exec(f"def pack({args}):\n    return P(L, S({', '.join(parts)}))\n", ns)  # noqa: S102 -- from the dialect

@@ -201,6 +201,16 @@ class HilLink:
             return True
         return False
 
+    def stream_due(self, kind: str, time_s: float) -> bool:
+        """Whether :meth:`send_state` (``kind`` "state") or :meth:`send_elastic` ("elastic") would
+        send at ``time_s`` (False on a link without truth): the caller builds the record only then
+        (nothing is taken from the schedule here)."""
+        if not self.truth:
+            return False
+        if time_s != self._due_time:
+            self._due_time, self._due = time_s, set(self.streams.due(time_s))
+        return (M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION if kind == "state" else ELASTIC_MSG_ID) in self._due
+
     def send_sensors(self, time_s: float, imu: ImuSample, fields_updated: int | None = None) -> int:
         """Send one HIL_SENSOR stamped ``time_s`` [s] (and a due HEARTBEAT).
 

@@ -32,7 +32,6 @@ sent to one ground station never shows up as a gap (packet loss) at another.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import select
@@ -277,28 +276,23 @@ class Transport:
         else:
             self._coalesce.setdefault(peer, []).append(data)
 
-    @contextlib.contextmanager
     def coalesced(self):
         """Within the block, the frames to each peer leave as one datagram (UDP)
         or one write (TCP) when the block ends: one system call and one wake-up
         of the receiver per period instead of one per message.  MAVLink
         receivers (PX4, pymavlink, this package) parse every frame of a
-        datagram.  Nested blocks join the outer one."""
-        if self._coalesce is not None:
-            yield self
-            return
-        self._coalesce = {}
-        self._tlog_pending = []
-        try:
-            yield self
-        finally:
-            pending, self._coalesce = self._coalesce, None
-            for peer, chunks in pending.items():
-                self._send_to(b"".join(chunks), peer)
-            # the tlog records of the block after the datagram: off the receiver's critical path
-            logged, self._tlog_pending = self._tlog_pending, []
-            if logged:
-                self._log_sent(logged)
+        datagram.  Nested blocks join the outer one.  (A context manager: ``with
+        link.coalesced(): ...``, the block's value the transport.)"""
+        return _Coalesced(self)
+
+    def _end_coalesce(self) -> None:
+        pending, self._coalesce = self._coalesce, None
+        for peer, chunks in pending.items():
+            self._send_to(b"".join(chunks), peer)
+        # the tlog records of the block after the datagram: off the receiver's critical path
+        logged, self._tlog_pending = self._tlog_pending, []
+        if logged:
+            self._log_sent(logged)
 
     def _log_sent(self, logged: list) -> None:
         """The tlog records of a coalesced block's frames, ``(time_s, frame)`` in order: one
@@ -420,6 +414,29 @@ class Transport:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class _Coalesced:
+    """:meth:`Transport.coalesced`'s block (a class: a generator's context manager costs ~1.5 us a
+    period more)."""
+
+    __slots__ = ("transport", "outer")
+
+    def __init__(self, transport: Transport) -> None:
+        self.transport, self.outer = transport, False
+
+    def __enter__(self) -> Transport:
+        t = self.transport
+        self.outer = t._coalesce is not None  # nested: joins the outer block
+        if not self.outer:
+            t._coalesce = {}
+            t._tlog_pending = []
+        return t
+
+    def __exit__(self, *exc) -> bool:
+        if not self.outer:
+            self.transport._end_coalesce()
+        return False
 
 
 def _spin_budget_s() -> float:

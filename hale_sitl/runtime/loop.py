@@ -268,11 +268,13 @@ class RunLoop:
             if out.gps is not None:  # each send_* sends a due HEARTBEAT first
                 hil.send_gps(t, out.gps)
             if not resend:
-                # a link without truth (--no-truth) sends neither and reads neither: the plant's
-                # lazy records are then never built (each call still sends a due HEARTBEAT first)
+                # a link without truth (--no-truth) sends neither and reads neither, nor a message not
+                # due now: the plant's lazy record is then never built (each call still sends a due
+                # HEARTBEAT first)
                 truth = getattr(hil, "truth", True)
-                hil.send_state(t, out.truth if truth else None)
-                hil.send_elastic(t, out.elastic if truth else None)
+                due = getattr(hil, "stream_due", None)
+                hil.send_state(t, out.truth if truth and (due is None or due("state", t)) else None)
+                hil.send_elastic(t, out.elastic if truth and (due is None or due("elastic", t)) else None)
                 if out.wing is not None and hasattr(hil, "send_wing"):
                     hil.send_wing(t, out.wing)
             return hil.send_sensors(t, out.imu)
