@@ -682,9 +682,12 @@ class Plant:
         diff = (q_dyn + dz._bias0 + dz._block_scalars[rows[period.I_DIFF]] * dz._sigma0 if dz.enabled
                 else float(q_dyn))
         p_abs = float(row[period.S_BARO])
+        mag = C @ s.m_ned
+        if noises[period.I_MAG].enabled:  # noisy(I_MAG, mag): (true + bias) + draw * sigma
+            mag = mag + bias[period.I_MAG] + noises[period.I_MAG]._block[rows[period.I_MAG]] * sigma[period.I_MAG]
         imu = _IMU(time_s=t, accel_b_m_s2=row[period.S_ACCEL:period.S_ACCEL + 3],
                                       gyro_b_rad_s=row[period.S_GYRO:period.S_GYRO + 3],
-                                      mag_b_gauss=noisy(period.I_MAG, C @ s.m_ned), abs_pressure_pa=p_abs,
+                                      mag_b_gauss=mag, abs_pressure_pa=p_abs,
                                       diff_pressure_pa=diff, pressure_alt_m=s.isa.pressure_altitude(p_abs),
                                       temperature_c=float(row[period.S_TEMP]))
         vel_ned = C.T @ v
