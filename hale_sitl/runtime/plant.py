@@ -233,6 +233,8 @@ class Auxiliary:
     """Tip deflections and twists (``fa.tip_values`` names)."""
 
 
+_REFUSED = (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError)
+"""What the compiled kernels raise for a state they refuse (the per-period path decides then)."""
 # the records Plant.step's compiled path builds every period (~40 fields), without the dataclasses' __init__
 _AUXILIARY, _IMU = record_maker(Auxiliary), record_maker(ImuSample)
 _TRUTH, _ELASTIC = record_maker(StateTruth), record_maker(ElasticSample)
@@ -600,7 +602,7 @@ class Plant:
         aux = self.aux
         # the auxiliary record is this state's: not after run()'s compiled periods, nor after x was changed in place
         fresh = aux.x is x and x.tobytes() == self._aux_xb
-        fallback = (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError)
+        fallback = _REFUSED
         if fresh:
             V_c, xdot_c, u_prev = aux.V, aux.x_dot, self._aux_u
         else:
@@ -708,8 +710,7 @@ class Plant:
         origin = self.origin
 
         def truth_record():
-            R = np.asarray(x_r[sl_R], float)
-            eul = np.asarray(x_r[sl_theta], float)
+            R, eul = x_r[sl_R], x_r[sl_theta]  # (float64 views of this record's own copy)
             lat, lon, talt = origin.to_geodetic(*R)
             return _TRUTH(
                 time_s=t, lat_deg=lat, lon_deg=lon, alt_m=talt, vel_ned_m_s=vel_ned,
