@@ -302,6 +302,7 @@ class Plant:
         self._period_constants = None  # built on the first compiled run
         self._noise_list = None  # step()'s compiled path: the noise sources, their bias, sigma, the kernel's holder
         self._holder = self._step_kernel = None
+        self._aux = self._aux_parts = None  # see the aux property
         self._aux_env = None  # the env and inputs of self.aux's x_dot (step()'s compiled path)
         self._aux_u, self._aux_xb = np.zeros(0), b""
         self.counters = PlantCounters()
@@ -335,6 +336,23 @@ class Plant:
         if self.compiled_period:
             self._warm_step_kernel()
         self._integrate(0.0, self.x, self.actuators.u, 1, True, warm=True)
+
+    @property
+    def aux(self) -> Auxiliary:
+        """The :class:`Auxiliary` record of the current state (stage 5).  :meth:`step`'s compiled
+        path builds it the first time it is read, after the period's messages have left (the next
+        step needs only its x, V and x_dot): the same record."""
+        a = self._aux
+        if a is None:
+            t, x, V, xdot, Vd, C, air_b, wind, air = self._aux_parts
+            a = self._aux = _AUXILIARY(time_s=t, x=x, V=V, x_dot=xdot, V_dot=Vd, C_ned_to_b=C, air_b_m_s=air_b,
+                                       wind_ned_m_s=wind, air=air,
+                                       tips=dict(zip(TIP_NAMES, (x @ self._tip_map).tolist())))
+        return a
+
+    @aux.setter
+    def aux(self, value: Auxiliary) -> None:
+        self._aux, self._aux_parts, self._aux_state = value, None, (value.x, value.V, value.x_dot)
 
     # ---------------------------------------------------------- settings
     @property
@@ -599,12 +617,12 @@ class Plant:
         n, s = self.config.substeps, self.sensors
         (sl_v, sl_w, sl_s_r, sl_s_l, sl_eta_r, sl_eta_l, sl_R, sl_theta, sl_q_r, sl_q_l, sl_xi_r, sl_xi_l,
          nV) = self._step_slices
-        aux = self.aux
+        aux_x, aux_V, aux_xdot = self._aux_state
         # the auxiliary record is this state's: not after run()'s compiled periods, nor after x was changed in place
-        fresh = aux.x is x and x.tobytes() == self._aux_xb
+        fresh = aux_x is x and x.tobytes() == self._aux_xb
         fallback = _REFUSED
         if fresh:
-            V_c, xdot_c, u_prev = aux.V, aux.x_dot, self._aux_u
+            V_c, xdot_c, u_prev = aux_V, aux_xdot, self._aux_u
         else:
             try:
                 V_c = self.kernel.velocities(x, mt)
@@ -656,13 +674,13 @@ class Plant:
         self.counters.steps += 1
         t = self.time_s
         alt = self.origin.alt_m - float(x[self._i_Z])
-        tips = (x @ self._tip_map).tolist()
         air = self.air = self.isa(alt)
         self.env = self._aux_env = env_n
         self._aux_u, self._aux_xb = u.copy(), x.tobytes()
         self._wind_origin = self.wind_ned
-        self.aux = _AUXILIARY(time_s=t, x=x, V=V, x_dot=xdot, V_dot=Vd, C_ned_to_b=C, air_b_m_s=air_b,
-                               wind_ned_m_s=self._wind_origin, air=air, tips=dict(zip(TIP_NAMES, tips)))
+        # the auxiliary record when first read (the aux property); the next step reads these three
+        self._aux, self._aux_parts = None, (t, x, V, xdot, Vd, C, air_b, self._wind_origin, air)
+        self._aux_state = (x, V, xdot)
         # the PlantOutput of _measure, from the kernel's row and auxiliary record
         v, w = V[sl_v], V[sl_w]
         a = air_b
@@ -703,7 +721,7 @@ class Plant:
                             epv_m=float(white[2]) * 2 if s.noise_enabled else 0.1)
         # the truth and elastic records: built when first read (a --no-truth plant never sends
         # them), from copies of what they need, so a later step changes nothing of them
-        aux_tips, g_n = self.aux.tips, self.g
+        g_n, tip_map = self.g, self._tip_map
         x_r, V_r, Vd_r, C_r, f_r = x.copy(), V.copy(), Vd.copy(), C.copy(), f_imu.copy()
         wing_draw = draw(period.I_WING)
         wing_draw = None if wing_draw is None else wing_draw.copy()  # the next period overwrites the block
@@ -728,6 +746,7 @@ class Plant:
                              s._tip_specific_force_z(None, "l", q_l, Vc[sl_s_l], Vd_r[sl_s_l], motion),
                              s.EI_root * float(s.U2_root @ q_r), s.EI_root * float(s.U2_root @ q_l)])
             meas = noisy(period.I_WING, true, wing_draw).tolist()
+            aux_tips = dict(zip(TIP_NAMES, (x_r @ tip_map).tolist()))  # the auxiliary record's tips (x's copy)
             return _ELASTIC(
                 time_s=t, q_r=q_r, q_l=q_l, xi_r=xc[sl_xi_r], xi_l=xc[sl_xi_l], s_r=Vc[sl_s_r], s_l=Vc[sl_s_l],
                 eta_r=Vc[sl_eta_r], eta_l=Vc[sl_eta_l], **aux_tips, tip_accel_z_r_m_s2=meas[0],
