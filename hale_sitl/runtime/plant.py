@@ -191,9 +191,9 @@ class PlantOutput:
         first time they are read, then kept (:meth:`Plant.step`'s compiled path: the same records,
         none of their cost in a period that sends neither, e.g. ``--no-truth``)."""
         out = object.__new__(cls)
-        for name, value in fields.items():
-            object.__setattr__(out, name, value)
-        object.__setattr__(out, "_build", {"truth": truth, "elastic": elastic})
+        d = out.__dict__  # (what object.__setattr__ of each field sets, in one call)
+        d.update(fields)
+        d["_build"] = {"truth": truth, "elastic": elastic}
         return out
 
     def __getattr__(self, name):  # only for an attribute not set: a lazy record's first read
@@ -233,6 +233,8 @@ class Auxiliary:
     """Tip deflections and twists (``fa.tip_values`` names)."""
 
 
+_REFUSED = (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError)
+"""What the compiled kernels raise for a state they refuse (the per-period path decides then)."""
 # the records Plant.step's compiled path builds every period (~40 fields), without the dataclasses' __init__
 _AUXILIARY, _IMU = record_maker(Auxiliary), record_maker(ImuSample)
 _TRUTH, _ELASTIC = record_maker(StateTruth), record_maker(ElasticSample)
@@ -300,6 +302,7 @@ class Plant:
         self._period_constants = None  # built on the first compiled run
         self._noise_list = None  # step()'s compiled path: the noise sources, their bias, sigma, the kernel's holder
         self._holder = self._step_kernel = None
+        self._aux = self._aux_parts = None  # see the aux property
         self._aux_env = None  # the env and inputs of self.aux's x_dot (step()'s compiled path)
         self._aux_u, self._aux_xb = np.zeros(0), b""
         self.counters = PlantCounters()
@@ -333,6 +336,23 @@ class Plant:
         if self.compiled_period:
             self._warm_step_kernel()
         self._integrate(0.0, self.x, self.actuators.u, 1, True, warm=True)
+
+    @property
+    def aux(self) -> Auxiliary:
+        """The :class:`Auxiliary` record of the current state (stage 5).  :meth:`step`'s compiled
+        path builds it the first time it is read, after the period's messages have left (the next
+        step needs only its x, V and x_dot): the same record."""
+        a = self._aux
+        if a is None:
+            t, x, V, xdot, Vd, C, air_b, wind, air = self._aux_parts
+            a = self._aux = _AUXILIARY(time_s=t, x=x, V=V, x_dot=xdot, V_dot=Vd, C_ned_to_b=C, air_b_m_s=air_b,
+                                       wind_ned_m_s=wind, air=air,
+                                       tips=dict(zip(TIP_NAMES, (x @ self._tip_map).tolist())))
+        return a
+
+    @aux.setter
+    def aux(self, value: Auxiliary) -> None:
+        self._aux, self._aux_parts, self._aux_state = value, None, (value.x, value.V, value.x_dot)
 
     # ---------------------------------------------------------- settings
     @property
@@ -597,12 +617,12 @@ class Plant:
         n, s = self.config.substeps, self.sensors
         (sl_v, sl_w, sl_s_r, sl_s_l, sl_eta_r, sl_eta_l, sl_R, sl_theta, sl_q_r, sl_q_l, sl_xi_r, sl_xi_l,
          nV) = self._step_slices
-        aux = self.aux
+        aux_x, aux_V, aux_xdot = self._aux_state
         # the auxiliary record is this state's: not after run()'s compiled periods, nor after x was changed in place
-        fresh = aux.x is x and x.tobytes() == self._aux_xb
-        fallback = (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError)
+        fresh = aux_x is x and x.tobytes() == self._aux_xb
+        fallback = _REFUSED
         if fresh:
-            V_c, xdot_c, u_prev = aux.V, aux.x_dot, self._aux_u
+            V_c, xdot_c, u_prev = aux_V, aux_xdot, self._aux_u
         else:
             try:
                 V_c = self.kernel.velocities(x, mt)
@@ -654,13 +674,13 @@ class Plant:
         self.counters.steps += 1
         t = self.time_s
         alt = self.origin.alt_m - float(x[self._i_Z])
-        tips = (x @ self._tip_map).tolist()
         air = self.air = self.isa(alt)
         self.env = self._aux_env = env_n
         self._aux_u, self._aux_xb = u.copy(), x.tobytes()
         self._wind_origin = self.wind_ned
-        self.aux = _AUXILIARY(time_s=t, x=x, V=V, x_dot=xdot, V_dot=Vd, C_ned_to_b=C, air_b_m_s=air_b,
-                               wind_ned_m_s=self._wind_origin, air=air, tips=dict(zip(TIP_NAMES, tips)))
+        # the auxiliary record when first read (the aux property); the next step reads these three
+        self._aux, self._aux_parts = None, (t, x, V, xdot, Vd, C, air_b, self._wind_origin, air)
+        self._aux_state = (x, V, xdot)
         # the PlantOutput of _measure, from the kernel's row and auxiliary record
         v, w = V[sl_v], V[sl_w]
         a = air_b
@@ -682,9 +702,12 @@ class Plant:
         diff = (q_dyn + dz._bias0 + dz._block_scalars[rows[period.I_DIFF]] * dz._sigma0 if dz.enabled
                 else float(q_dyn))
         p_abs = float(row[period.S_BARO])
+        mag = C @ s.m_ned
+        if noises[period.I_MAG].enabled:  # noisy(I_MAG, mag): (true + bias) + draw * sigma
+            mag = mag + bias[period.I_MAG] + noises[period.I_MAG]._block[rows[period.I_MAG]] * sigma[period.I_MAG]
         imu = _IMU(time_s=t, accel_b_m_s2=row[period.S_ACCEL:period.S_ACCEL + 3],
                                       gyro_b_rad_s=row[period.S_GYRO:period.S_GYRO + 3],
-                                      mag_b_gauss=noisy(period.I_MAG, C @ s.m_ned), abs_pressure_pa=p_abs,
+                                      mag_b_gauss=mag, abs_pressure_pa=p_abs,
                                       diff_pressure_pa=diff, pressure_alt_m=s.isa.pressure_altitude(p_abs),
                                       temperature_c=float(row[period.S_TEMP]))
         vel_ned = C.T @ v
@@ -698,15 +721,14 @@ class Plant:
                             epv_m=float(white[2]) * 2 if s.noise_enabled else 0.1)
         # the truth and elastic records: built when first read (a --no-truth plant never sends
         # them), from copies of what they need, so a later step changes nothing of them
-        aux_tips, g_n = self.aux.tips, self.g
+        g_n, tip_map = self.g, self._tip_map
         x_r, V_r, Vd_r, C_r, f_r = x.copy(), V.copy(), Vd.copy(), C.copy(), f_imu.copy()
         wing_draw = draw(period.I_WING)
         wing_draw = None if wing_draw is None else wing_draw.copy()  # the next period overwrites the block
         origin = self.origin
 
         def truth_record():
-            R = np.asarray(x_r[sl_R], float)
-            eul = np.asarray(x_r[sl_theta], float)
+            R, eul = x_r[sl_R], x_r[sl_theta]  # (float64 views of this record's own copy)
             lat, lon, talt = origin.to_geodetic(*R)
             return _TRUTH(
                 time_s=t, lat_deg=lat, lon_deg=lon, alt_m=talt, vel_ned_m_s=vel_ned,
@@ -718,12 +740,13 @@ class Plant:
             v_r, w_r = V_r[sl_v], V_r[sl_w]
             g_b = C_r @ np.array([0.0, 0.0, g_n])
             motion = [Vd_r[sl_v].tolist(), w_r.tolist(), v_r.tolist(), Vd_r[sl_w].tolist(), g_b.tolist()]
-            xc, Vc = np.array(x_r, dtype=float), np.array(V_r, dtype=float)
+            xc, Vc = x_r, V_r  # (this record's own copies: its arrays are views of them)
             q_r, q_l = xc[sl_q_r], xc[sl_q_l]
             true = np.array([s._tip_specific_force_z(None, "r", q_r, Vc[sl_s_r], Vd_r[sl_s_r], motion),
                              s._tip_specific_force_z(None, "l", q_l, Vc[sl_s_l], Vd_r[sl_s_l], motion),
                              s.EI_root * float(s.U2_root @ q_r), s.EI_root * float(s.U2_root @ q_l)])
             meas = noisy(period.I_WING, true, wing_draw).tolist()
+            aux_tips = dict(zip(TIP_NAMES, (x_r @ tip_map).tolist()))  # the auxiliary record's tips (x's copy)
             return _ELASTIC(
                 time_s=t, q_r=q_r, q_l=q_l, xi_r=xc[sl_xi_r], xi_l=xc[sl_xi_l], s_r=Vc[sl_s_r], s_l=Vc[sl_s_l],
                 eta_r=Vc[sl_eta_r], eta_l=Vc[sl_eta_l], **aux_tips, tip_accel_z_r_m_s2=meas[0],
