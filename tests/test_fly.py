@@ -414,6 +414,27 @@ def test_killed_autopilot_restarts_and_closes_the_loop_again(gains, tmp_path):
     assert np.all(np.abs(v[:, 1]) < 0.5)  # no upset through the hand-over
 
 
+LOITER_CHECKED_S = 30.0
+"""Loitering flown after the goto target's circle is reached: 30 s are ~55 deg of the 1.5 km circle at
+50 m/s (it was 70 s, checked by the last row's distance only, which an aircraft flying straight over
+the target instead of circling it also passed: 1853 m at 70 s with the loiter turned off).  Measured:
+1.06-1.80 km from the target over those 30 s, 56 deg turned."""
+
+
+def _assert_loiters(d, dist, centre_ne):
+    """Over the :data:`LOITER_CHECKED_S` after the circle is first reached (1.8 km): the aircraft stays
+    within 0.6-2.0 km of the target (WP_LOITER_RAD 1.5 km) and goes round it clockwise (its bearing from
+    the target turns right by at least 30 deg).  Flying on straight, over the target or past it, fails
+    the first; an orbit the wrong way round or none the second."""
+    k0 = int(np.argmax(dist < 1800.0))
+    after = slice(k0, None)
+    assert d["t"][-1] - d["t"][k0] >= LOITER_CHECKED_S - 1.0, (d["t"][k0], d["t"][-1])
+    assert 600.0 < dist[after].min() and dist[after].max() < 2000.0, (dist[after].min(), dist[after].max())
+    bearing = np.unwrap(np.arctan2(d["x"][after, 1] - centre_ne[1], d["x"][after, 0] - centre_ne[0]))
+    turned_deg = np.degrees(bearing[-1] - bearing[0])
+    assert turned_deg > 30.0, turned_deg
+
+
 def test_mavsdk_sees_home_in_air_arms_and_flies_goto(gains, tmp_path):
     """MAVSDK-Python (its bundled core, real sockets) against `hale-sitl fly`."""
     mavsdk = pytest.importorskip("mavsdk")
@@ -450,10 +471,10 @@ def test_mavsdk_sees_home_in_air_arms_and_flies_goto(gains, tmp_path):
         target = (lat, home.longitude_deg + 3000.0 / (111320.0 * math.cos(math.radians(lat))), ALT + 50.0)
         Action(system).goto_location(target[0], target[1], target[2], 0.0)
         ints = {p.name: p.value for p in params.int_params}
-        # on for 70 s of simulation time after the loiter circle is reached (at t ~ 51 s; the fixed 150 s
-        # flown before were ~30 s more of loitering), or to the 150 s if it never is
+        # on for LOITER_CHECKED_S of simulation time after the loiter circle is reached (at t ~ 51 s), or
+        # to the 150 s if it never is
         end_when(fly_proc, log_dir, lambda d: np.hypot(d["x"][:, 0], d["x"][:, 1] - 3000.0).min() < 1800.0,
-                 then_s=70.0)
+                 then_s=LOITER_CHECKED_S)
     finally:
         if fly_proc.poll() is None:
             fly_proc.terminate()
@@ -463,7 +484,7 @@ def test_mavsdk_sees_home_in_air_arms_and_flies_goto(gains, tmp_path):
     north, east = d["x"][:, 0], d["x"][:, 1]
     dist = np.hypot(north - 0.0, east - 3000.0)
     assert dist.min() < 1800.0  # reached the 1.5 km loiter circle around the target
-    assert dist[-1] < 2000.0
+    _assert_loiters(d, dist, (0.0, 3000.0))
     # LOG_DECIMATE = 1: C-cast on the wire is 1.0f, whose bytes read as an int are 1065353216
     if ints.get("LOG_DECIMATE") == 1065353216:
         pytest.xfail("MAVSDK 4.1 decodes integer parameters C-cast only for ArduPilot autopilots; it ignores "
