@@ -100,12 +100,38 @@ def pytest_unconfigure(config):
         log.close()
 
 
+_WORKERS = {"t0": None, "last": {}, "busy": {}}
+"""Per xdist worker, seen from the process that starts them: when its last test's report came (seconds
+after the session started) and the sum of its tests' durations, for the balance line of the summary."""
+
+
+def pytest_sessionstart(session):
+    import time
+
+    _WORKERS["t0"] = time.monotonic()
+
+
+def pytest_runtest_logreport(report):
+    node = getattr(report, "node", None)  # set on the reports the controller receives from a worker
+    if node is None or _WORKERS["t0"] is None:
+        return
+    import time
+
+    name = getattr(getattr(node, "gateway", None), "id", "?")
+    _WORKERS["last"][name] = time.monotonic() - _WORKERS["t0"]
+    _WORKERS["busy"][name] = _WORKERS["busy"].get(name, 0.0) + report.duration
+
+
 def pytest_terminal_summary(terminalreporter):
     log = _WARMUP["log"]
     if log is not None:
         log.flush()
         lines = [x for x in open(log.name).read().splitlines() if x.strip()]
         terminalreporter.write_line("numba warm-up (tests/warm_kernels.py): " + (lines[-1] if lines else "no output"))
+    if _WORKERS["last"]:  # balance: both workers should finish together (LONGEST_FIRST, below)
+        terminalreporter.write_line("xdist workers: " + ", ".join(
+            f"{w} last test ended at {_WORKERS['last'][w]:.0f} s ({_WORKERS['busy'][w]:.0f} s in tests)"
+            for w in sorted(_WORKERS["last"])))
 
 
 # ------------------------------------------------------------------ shared, read-only set-up
