@@ -7,7 +7,6 @@ code, not this code's own output.  Skipped where the repository history is not a
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
 import tarfile
@@ -54,11 +53,33 @@ tree's own kernels.  numba's cache checks the sources' time stamps and the code'
 into the extracted sources."""
 
 
-IN_PROCESS = REFERENCE_TREE / "in_process" / "dynamics_reference.py"
-"""The reference dynamics.py again, for the kernel test's in-process module ``dynamics_reference``: a
-cache of its own (numba's cache entries name the module they were compiled in; a leaf function of the
-same signature compiled here would otherwise be loaded by the reference flight's subprocess, where no
-``dynamics_reference`` exists)."""
+KERNEL_CALLS = """
+import sys
+import numpy as np
+from hale_sitl.model import dynamics
+from hale_sitl.model.tensors import ModelTensors
+z = np.load(sys.argv[1])
+def field(name):
+    if name == "dRq2":  # the reference's own arrangement of Rq2 (tensors.py there); its kernel reads Rq2
+        nq, rq2 = int(z["mt_nb2"]), z["mt_Rq2"]
+        return np.ascontiguousarray(rq2.reshape(nq, nq, -1).transpose(0, 2, 1).reshape(-1, nq))
+    a = z["mt_" + name]
+    return a[()].item() if a.ndim == 0 else a
+mt = ModelTensors(*(field(f) for f in ModelTensors._fields))
+k = dynamics.compiled()
+out = {}
+for i in range(int(z["n"])):
+    x, u, env = z[f"x{i}"], z[f"u{i}"], z[f"env{i}"]
+    out[f"rhs{i}"] = k.rhs(0.0, x, u, env, mt)
+    for j, a in enumerate(k.auxiliary(0.0, x, u, env, mt)):
+        out[f"aux{i}_{j}"] = a
+    out[f"rk4{i}"] = k.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2)
+np.savez(sys.argv[2], **out)
+"""
+"""The kernel test's calls, made by the reference tree's code in a subprocess (as the flight): its own
+``ModelTensors`` of this tree's arrays (:func:`~tests.legacy_tensors.legacy_tensors`), so the argument
+types are its flight's and the kernels its flight compiled (cached next to the extracted tree) serve
+both; compiled in this process under another module name, they cost ~25 s of CPU more on a clean clone."""
 
 
 def reference_tree() -> Path | None:
@@ -79,8 +100,6 @@ def reference_tree() -> Path | None:
                 return None
             with tarfile.open(fileobj=io.BytesIO(data)) as tar:
                 tar.extractall(REFERENCE_TREE, filter="data")
-            IN_PROCESS.parent.mkdir(exist_ok=True)
-            shutil.copy2(REFERENCE_TREE / "hale_sitl" / "model" / "dynamics.py", IN_PROCESS)
             done.write_text(REFERENCE_COMMIT + "\n")
     return REFERENCE_TREE
 
@@ -101,17 +120,20 @@ def fly_reference(tree: Path, log_dir: Path, flight_s: float = 2.0) -> None:
                    check=True, timeout=900, cwd=tree)
 
 
-def reference_dynamics():
-    """The reference dynamics.py (:data:`IN_PROCESS`) as the module ``dynamics_reference``, compiled under
-    its own file name: numba caches its functions next to it.  Its module must be importable by name
-    (``sys.modules``) from its first call on: numba finds it again when it loads them.  This tree's
-    hale_sitl serves its imports, as before."""
-    import types
-
-    old = types.ModuleType(IN_PROCESS.stem)
-    old.__file__ = str(IN_PROCESS)
-    exec(compile(IN_PROCESS.read_text(), str(IN_PROCESS), "exec"), old.__dict__)
-    return old
+def reference_kernel_calls(tree: Path, folder: Path, mt, cases) -> dict:
+    """:data:`KERNEL_CALLS` on ``cases`` (``(x, u, env)``) with the tensors ``mt`` (this tree's), run by the
+    reference tree's code; its results by name (``rhs{i}``, ``aux{i}_{j}``, ``rk4{i}``)."""
+    legacy = legacy_tensors(mt)
+    arrays = {f"mt_{f}": np.asarray(v) for f, v in zip(legacy._fields, legacy)}
+    for i, (x, u, env) in enumerate(cases):
+        arrays.update({f"x{i}": x, f"u{i}": u, f"env{i}": env})
+    arrays["n"] = np.asarray(len(cases))
+    np.savez(folder / "cases.npz", **arrays)
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    subprocess.run([sys.executable, "-c", KERNEL_CALLS, str(folder / "cases.npz"), str(folder / "out.npz")],
+                   env=env, check=True, timeout=900, cwd=tree)
+    with np.load(folder / "out.npz") as z:
+        return {k: z[k] for k in z.files}
 
 
 def kernel_cases(plant, count: int):
@@ -152,26 +174,26 @@ def test_flight_uses_the_compiled_periods():
     assert plant.compiled_period and sum(len(r) for r in log) == 24
 
 
-def test_kernel_is_the_reference_commits_bit_for_bit(monkeypatch):
+def test_kernel_is_the_reference_commits_bit_for_bit(tmp_path):
     """rhs, auxiliary stage and RK4 steps of this tree's compiled kernel against main's at the
-    reference commit (its dynamics.py, compiled here by its own ``compiled()``, cached next to the
-    extracted reference tree), on random states with uniform and per-point wind: the same numbers to
-    the bit."""
+    reference commit (its code in a subprocess, :func:`reference_kernel_calls`: the kernels its flight
+    compiled, cached next to the extracted reference tree), on random states with uniform and
+    per-point wind, the same tensors handed to both: the same numbers to the bit."""
     from hale_sitl.model import dynamics
     from hale_sitl.model.model import FlexibleAircraft
 
-    _reference_tree()
-    old = reference_dynamics()
-    monkeypatch.setitem(sys.modules, old.__name__, old)
-    ko = old.compiled()
+    tree = _reference_tree()
     kn = dynamics.compiled()
     fa = FlexibleAircraft.from_file()
     mt = fa.tensors
     plant = make_plant(PlantConfig(), fa=fa)
-    mo = legacy_tensors(mt)  # the reference kernel reads point arrays this tree holds transposed only
-    for x, u, env in kernel_cases(plant, 300):
-        assert kn.rhs(0.0, x, u, env, mt).tobytes() == ko.rhs(0.0, x, u, env, mo).tobytes()
-        for a, b in zip(kn.auxiliary(0.0, x, u, env, mt), ko.auxiliary(0.0, x, u, env, mo)):
-            assert a.tobytes() == b.tobytes()
-        assert (kn.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2).tobytes()
-                == ko.rk4_trajectory(0.0, x, u, env, mo, 0.002, 2).tobytes())
+    cases = list(kernel_cases(plant, 300))
+    ref = reference_kernel_calls(tree, tmp_path, mt, cases)
+    assert len(ref) == 300 * (2 + 5)
+    for i, (x, u, env) in enumerate(cases):
+        assert kn.rhs(0.0, x, u, env, mt).tobytes() == ref[f"rhs{i}"].tobytes()
+        aux = kn.auxiliary(0.0, x, u, env, mt)
+        assert len(aux) == 5
+        for j, a in enumerate(aux):
+            assert a.tobytes() == ref[f"aux{i}_{j}"].tobytes()
+        assert kn.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2).tobytes() == ref[f"rk4{i}"].tobytes()

@@ -69,22 +69,13 @@ def warm_analyses(report) -> None:
 def warm_reference(report) -> None:
     """The reference commit's kernels of tests/test_speed_bit_identity.py (cached next to its extracted
     tree): its flight's, in a subprocess of that tree (the test's flight script, cut to 0.02 s: the
-    same calls compile the same kernels; the 2 s the test flies took ~10 s of CPU more), and the kernel
-    test's in-process module, called with the test's argument types."""
-    import sys
+    same calls compile the same kernels; the 2 s the test flies took ~10 s of CPU more).  The kernel
+    test's calls run in that tree too, with the flight's argument types: these kernels serve both."""
     import tempfile
     from pathlib import Path
 
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    from types import SimpleNamespace
-
-    import numpy as np
-
     from tests import test_speed_bit_identity as bit
-    from tests.legacy_tensors import legacy_tensors
-
-    from hale_sitl.environment.atmosphere import environment_vector
-    from hale_sitl.model.model import FlexibleAircraft
 
     t, c = time.monotonic(), cpu_s()
     tree = bit.reference_tree()
@@ -93,23 +84,6 @@ def warm_reference(report) -> None:
         return
     with tempfile.TemporaryDirectory(prefix="hale-sitl-warm-reference-") as folder:
         bit.fly_reference(tree, Path(folder) / "log", flight_s=0.02)
-    old = bit.reference_dynamics()
-    sys.modules[old.__name__] = old
-    ko = old.compiled()
-    # The test's argument types without the test's plant: building one here compiled this tree's
-    # one-period kernel a second time, in this process, while the plant's part compiled it in the other.
-    # Only the types matter to the compile; values that make a kernel raise still leave it compiled.
-    fa = FlexibleAircraft.from_file()
-    stand_in = SimpleNamespace(x=np.full(fa.layout.n_state, 0.01), actuators=SimpleNamespace(u=np.full(7, 0.1)),
-                               env=environment_vector(18000.0), fa=fa)
-    mt = legacy_tensors(fa.tensors)  # as tests/test_speed_bit_identity.py hands them to the reference
-    for x, u, env in bit.kernel_cases(stand_in, 2):
-        for call in (lambda: ko.rhs(0.0, x, u, env, mt), lambda: ko.auxiliary(0.0, x, u, env, mt),
-                     lambda: ko.rk4_trajectory(0.0, x, u, env, mt, 0.002, 2)):
-            try:
-                call()
-            except (ArithmeticError, ValueError, np.linalg.LinAlgError):
-                pass
     report(f"  reference kernels: {time.monotonic() - t:.1f} s ({cpu_s() - c:.1f} s CPU)")
 
 
@@ -119,18 +93,21 @@ def warm_reference_then_analyses(report) -> None:
 
 
 PARTS = {"plant": warm_plant, "reference": warm_reference_then_analyses}
-"""Two chains of kernels, compiled in two processes at once (CPU seconds on a clean clone at load ~10,
-measured with a numba compile-event listener and in the report lines): the plant's, ~75 s (this tree's
-dynamics functions ~30 s, then ``run_periods`` 19 s, ``step_period`` 13 s and its typed list 7 s: the
-compiled period is inlined into both), and the reference commit's, ~59 s (its flight's kernels and the
-kernel test's in-process copy of its dynamics.py, a second compile of the same source under another
-file name), followed by the analyses', ~14 s (the rhs variants and the flutter search, which by then
-load the dynamics functions the plant's chain has cached).  Side by side on two fresh clones: 151 s of
-CPU and 427 s of wall against 152 s and 441 s for the order before (analyses first): the split was
-already even; what bounds the warm-up is the plant's chain, one process's serial compile.  Both chains
-compile the shared dynamics functions with the same argument types only (numba's cache index of a
-function is rewritten whole by whichever process saves last: two processes adding different
-signatures of one function at once could pair an index entry with the other's data file)."""
+"""Two chains of kernels, compiled in two processes at once (own CPU seconds of each compile on a clean
+clone, ``python tools/compile_profile.py``, load ~2-4): the plant's, ~76 s (this tree's dynamics
+functions ~30 s; ``run_periods`` 17 s and ``step_period`` 12 s, the compiled period inlined into both;
+the typed list that holds the run's constants 9 s: its getitem 5.5 s, ``make_holder`` 2.2 s, append
+1.3 s), and the reference commit's flight, ~33 s (its subprocess), followed by the analyses', ~15 s
+(the rhs variants and the flutter search, which by then load the dynamics functions the plant's chain
+has cached).  The kernel test of tests/test_speed_bit_identity.py calls the reference kernels in that
+tree too, with its flight's types: before, it compiled a copy of the reference dynamics.py in-process
+under another module name (~24 s more CPU: its ``_loads`` 3.8 s, ``rk4_trajectory`` 3.4, ``motion`` 3.1,
+``auxiliary`` 2.7, ``rhs`` 2.7, ``_xdot`` 2.5, ...; now its calls in the reference tree compile
+nothing, as the profile of that subprocess shows).  What bounds the warm-up's wall time is the plant's chain, one process's serial
+compile.  Both chains compile the shared dynamics functions with the same argument types only
+(numba's cache index of a function is rewritten whole by whichever process saves last: two processes
+adding different signatures of one function at once could pair an index entry with the other's data
+file)."""
 
 
 def main(argv) -> int:

@@ -3,11 +3,13 @@
     python tools/compile_profile.py                       # tests/warm_kernels.py on an empty cache
     python tools/compile_profile.py -- -m hale_sitl.cli fly --fast --no-gcs --duration 1
     python tools/compile_profile.py --cache-dir DIR ...   # keep (or reuse) that cache
+    python tools/compile_profile.py --path TREE -- -c ... # TREE on PYTHONPATH (default: this tree)
 
 Runs ``python ARGS`` (default: the suite's warm-up, ``tests/warm_kernels.py``) with NUMBA_CACHE_DIR
 pointed at an empty folder, so every kernel compiles, and with a ``sitecustomize`` on PYTHONPATH that
 registers a listener of numba's ``numba:compile`` event in that process and in every Python
-subprocess it starts (the warm-up's second part, the reference commit's flight).  Each compile is
+subprocess it starts that keeps PYTHONPATH (the warm-up's second part; not the reference commit's
+flight, whose PYTHONPATH is its tree only: ``--path`` runs such a script on its own).  Each compile is
 timed from its start event to its end event, on the thread's CPU clock and on the wall clock;
 nested compiles (a callee typed for its caller) are subtracted from the caller, so the "own" column
 adds up to the process's compile time.  numba fires the event only for real compiles (a cache hit
@@ -73,6 +75,7 @@ if _ev is not None:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cache-dir", help="NUMBA_CACHE_DIR to use (default: a new empty folder, removed after)")
+    p.add_argument("--path", help="the tree on PYTHONPATH after the listener (default: this one)")
     p.add_argument("--top", type=int, default=60, help="lines to print (default 60)")
     p.add_argument("args", nargs="*", help="after --: python's arguments (default: tests/warm_kernels.py)")
     a = p.parse_args(argv)
@@ -83,11 +86,11 @@ def main(argv=None) -> int:
         (site / "sitecustomize.py").write_text(SITECUSTOMIZE)
         cache = a.cache_dir or str(Path(tmp, "numba-cache"))
         env = dict(os.environ, NUMBA_CACHE_DIR=cache, **{OUT_ENV: str(out)},
-                   PYTHONPATH=os.pathsep.join([str(site), str(ROOT), os.environ.get("PYTHONPATH", "")]))
+                   PYTHONPATH=os.pathsep.join([str(site), a.path or str(ROOT)] + ([] if a.path else [os.environ.get("PYTHONPATH", "")])))
         env["HALE_SITL_TEST_NO_WARMUP"] = "1"
         cmd = [sys.executable, *(a.args or [str(ROOT / "tests" / "warm_kernels.py")])]
         t0, load0 = time.monotonic(), os.getloadavg()[0]
-        r = subprocess.run(cmd, cwd=ROOT, env=env, stdin=subprocess.DEVNULL)
+        r = subprocess.run(cmd, cwd=a.path or ROOT, env=env, stdin=subprocess.DEVNULL)
         wall = time.monotonic() - t0
         rows = [json.loads(x) for f in sorted(out.glob("*.jsonl")) for x in f.read_text().splitlines()]
     report(rows, a.top)
