@@ -39,12 +39,14 @@ def coupled_gains(tmp_path_factory):
     return path
 
 
-def fly(gains, log_dir, *extra, timeout_s=900.0):
+def fly(gains, log_dir, *extra, timeout_s=900.0, env=None):
     """`hale-sitl fly --fast` to its end; ``timeout_s`` only bounds a hung run (a 40 s flight took 150 s
-    of wall time at load ~10 on the two shared cores, 240 s was the bound before)."""
+    of wall time at load ~10 on the two shared cores, 240 s was the bound before); ``env``: variables
+    set for it (on top of this process's)."""
     cmd = [sys.executable, "-m", "hale_sitl.cli", "fly", "--fast", "--gains", str(gains), "--log-dir", str(log_dir),
            *extra]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, stdin=subprocess.DEVNULL)
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, stdin=subprocess.DEVNULL,
+                       env=dict(os.environ, **(env or {})))
     lines = [x for x in p.stdout.splitlines() if x.startswith("{")]
     assert lines, p.stdout + p.stderr
     return json.loads(lines[-1]), p
@@ -89,12 +91,15 @@ def test_autopilot_imports_nothing_of_the_plant():
 
 def test_paper_sideslip_full_feedback_recovers_and_replays_bit_for_bit(gains, tmp_path):
     # the replay is the first 10 s again (a run's duration only ends it; 10 s hold the largest
-    # motion of the recovery): the same rows, bit for bit
+    # motion of the recovery): the same rows, bit for bit.  The first flight with the lockstep spin on
+    # (the default outside the tests, 1000 us; tests/conftest.py turns it off), the replay without it.
     runs = []
-    for k, duration in enumerate(("40", "10")):
+    for k, (duration, spin_us) in enumerate((("40", "1000"), ("10", "0"))):
         res, p = fly(gains, tmp_path / f"run{k}", "--duration", duration, "--perturb", "v=20", "--no-gcs", "--seed",
-                     "7", "--feedback", "full")
+                     "7", "--feedback", "full", env={"HALE_SITL_SPIN_US": spin_us})
         assert res["exit"] == 0, p.stderr[-3000:]
+        plant_summary = json.loads((tmp_path / f"run{k}" / "plant-summary.json").read_text())
+        assert ("hil_spin_caught" in plant_summary) == (spin_us != "0"), plant_summary  # the spin on, then off
         # the HIL_SENSOR -> HIL_ACTUATOR_CONTROLS round trip is measured (figures in the notes)
         assert 0 < res["round_trip_p50_ms"] <= res["round_trip_p99_ms"] < math.inf
         runs.append(read_truth(tmp_path / f"run{k}"))
