@@ -1,4 +1,4 @@
-"""Suite-wide settings: a private gain-schedule cache, and one BLAS thread.
+"""Suite-wide settings: a private gain-schedule cache, one BLAS thread, no lockstep spin.
 
 One BLAS thread, in this process and in every subprocess the tests start
 (the plant, the autopilot, ``hale-sitl`` commands).  The matrices here are
@@ -28,6 +28,19 @@ if "HALE_SITL_CACHE" not in os.environ:
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+
+# No spin-then-block receive in the lockstep flights the tests start (HALE_SITL_SPIN_US=0, in every
+# subprocess; a value set outside is kept).  On by default for a flight alone on the machine: each of
+# its two processes polls up to 1 ms before it blocks, so a flight keeps both cores busy.  Here two
+# xdist workers fly at once on two cores, and every poll takes the core from the other flight: the
+# closed-loop tests of test_fly, test_estimation and test_autopilot_control took 152-226 s of wall
+# (115-116 s of CPU) with it, 94-192 s (102-109 s CPU) without, three pairs at load 4-7 (docs/runtime.md;
+# on a quiet machine the lead measured the opposite for the whole suite once: 6 min 23 s with the spin,
+# 7 min 18 s without).  Lockstep flights
+# are the same bit for bit either way (the plant waits for each answer however it waits); the spin
+# itself is tested where it is set explicitly (test_loop_pipeline.py), and one closed-loop flight
+# flies with it on (test_fly.py, the full-feedback replay).
+os.environ.setdefault("HALE_SITL_SPIN_US", "0")
 try:  # a test dependency (pyproject [test]); without it only the subprocesses are limited
     from threadpoolctl import threadpool_limits
 except ImportError:
