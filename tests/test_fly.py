@@ -464,6 +464,9 @@ def test_mavsdk_sees_home_in_air_arms_and_flies_goto(gains, tmp_path):
         tel = Telemetry(system)
         health = wait_until_mavsdk_health(tel, 30.0)
         assert health.is_home_position_ok and health.is_global_position_ok
+        in_air_by = time.monotonic() + 10.0  # EXTENDED_SYS_STATE comes at 1 Hz: at load ~11 the health
+        while not tel.in_air() and time.monotonic() < in_air_by:  # was known first (in_air() False, once)
+            time.sleep(0.1)
         assert tel.in_air()
         home = tel.home()
         assert home.absolute_altitude_m == pytest.approx(ALT, abs=5.0)
