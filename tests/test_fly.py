@@ -39,12 +39,14 @@ def coupled_gains(tmp_path_factory):
     return path
 
 
-def fly(gains, log_dir, *extra, timeout_s=900.0):
+def fly(gains, log_dir, *extra, timeout_s=900.0, env=None):
     """`hale-sitl fly --fast` to its end; ``timeout_s`` only bounds a hung run (a 40 s flight took 150 s
-    of wall time at load ~10 on the two shared cores, 240 s was the bound before)."""
+    of wall time at load ~10 on the two shared cores, 240 s was the bound before); ``env``: variables
+    set for it (on top of this process's)."""
     cmd = [sys.executable, "-m", "hale_sitl.cli", "fly", "--fast", "--gains", str(gains), "--log-dir", str(log_dir),
            *extra]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, stdin=subprocess.DEVNULL)
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, stdin=subprocess.DEVNULL,
+                       env=dict(os.environ, **(env or {})))
     lines = [x for x in p.stdout.splitlines() if x.startswith("{")]
     assert lines, p.stdout + p.stderr
     return json.loads(lines[-1]), p
@@ -89,12 +91,15 @@ def test_autopilot_imports_nothing_of_the_plant():
 
 def test_paper_sideslip_full_feedback_recovers_and_replays_bit_for_bit(gains, tmp_path):
     # the replay is the first 10 s again (a run's duration only ends it; 10 s hold the largest
-    # motion of the recovery): the same rows, bit for bit
+    # motion of the recovery): the same rows, bit for bit.  The first flight with the lockstep spin on
+    # (the default outside the tests, 1000 us; tests/conftest.py turns it off), the replay without it.
     runs = []
-    for k, duration in enumerate(("40", "10")):
+    for k, (duration, spin_us) in enumerate((("40", "1000"), ("10", "0"))):
         res, p = fly(gains, tmp_path / f"run{k}", "--duration", duration, "--perturb", "v=20", "--no-gcs", "--seed",
-                     "7", "--feedback", "full")
+                     "7", "--feedback", "full", env={"HALE_SITL_SPIN_US": spin_us})
         assert res["exit"] == 0, p.stderr[-3000:]
+        plant_summary = json.loads((tmp_path / f"run{k}" / "plant-summary.json").read_text())
+        assert ("hil_spin_caught" in plant_summary) == (spin_us != "0"), plant_summary  # the spin on, then off
         # the HIL_SENSOR -> HIL_ACTUATOR_CONTROLS round trip is measured (figures in the notes)
         assert 0 < res["round_trip_p50_ms"] <= res["round_trip_p99_ms"] < math.inf
         runs.append(read_truth(tmp_path / f"run{k}"))
@@ -414,6 +419,27 @@ def test_killed_autopilot_restarts_and_closes_the_loop_again(gains, tmp_path):
     assert np.all(np.abs(v[:, 1]) < 0.5)  # no upset through the hand-over
 
 
+LOITER_CHECKED_S = 30.0
+"""Loitering flown after the goto target's circle is reached: 30 s are ~55 deg of the 1.5 km circle at
+50 m/s (it was 70 s, checked by the last row's distance only, which an aircraft flying straight over
+the target instead of circling it also passed: 1853 m at 70 s with the loiter turned off).  Measured:
+1.06-1.80 km from the target over those 30 s, 56 deg turned."""
+
+
+def _assert_loiters(d, dist, centre_ne):
+    """Over the :data:`LOITER_CHECKED_S` after the circle is first reached (1.8 km): the aircraft stays
+    within 0.6-2.0 km of the target (WP_LOITER_RAD 1.5 km) and goes round it clockwise (its bearing from
+    the target turns right by at least 30 deg).  Flying on straight, over the target or past it, fails
+    the first; an orbit the wrong way round or none the second."""
+    k0 = int(np.argmax(dist < 1800.0))
+    after = slice(k0, None)
+    assert d["t"][-1] - d["t"][k0] >= LOITER_CHECKED_S - 1.0, (d["t"][k0], d["t"][-1])
+    assert 600.0 < dist[after].min() and dist[after].max() < 2000.0, (dist[after].min(), dist[after].max())
+    bearing = np.unwrap(np.arctan2(d["x"][after, 1] - centre_ne[1], d["x"][after, 0] - centre_ne[0]))
+    turned_deg = np.degrees(bearing[-1] - bearing[0])
+    assert turned_deg > 30.0, turned_deg
+
+
 def test_mavsdk_sees_home_in_air_arms_and_flies_goto(gains, tmp_path):
     """MAVSDK-Python (its bundled core, real sockets) against `hale-sitl fly`."""
     mavsdk = pytest.importorskip("mavsdk")
@@ -438,6 +464,9 @@ def test_mavsdk_sees_home_in_air_arms_and_flies_goto(gains, tmp_path):
         tel = Telemetry(system)
         health = wait_until_mavsdk_health(tel, 30.0)
         assert health.is_home_position_ok and health.is_global_position_ok
+        in_air_by = time.monotonic() + 10.0  # EXTENDED_SYS_STATE comes at 1 Hz: at load ~11 the health
+        while not tel.in_air() and time.monotonic() < in_air_by:  # was known first (in_air() False, once)
+            time.sleep(0.1)
         assert tel.in_air()
         home = tel.home()
         assert home.absolute_altitude_m == pytest.approx(ALT, abs=5.0)
@@ -450,10 +479,10 @@ def test_mavsdk_sees_home_in_air_arms_and_flies_goto(gains, tmp_path):
         target = (lat, home.longitude_deg + 3000.0 / (111320.0 * math.cos(math.radians(lat))), ALT + 50.0)
         Action(system).goto_location(target[0], target[1], target[2], 0.0)
         ints = {p.name: p.value for p in params.int_params}
-        # on for 70 s of simulation time after the loiter circle is reached (at t ~ 51 s; the fixed 150 s
-        # flown before were ~30 s more of loitering), or to the 150 s if it never is
+        # on for LOITER_CHECKED_S of simulation time after the loiter circle is reached (at t ~ 51 s), or
+        # to the 150 s if it never is
         end_when(fly_proc, log_dir, lambda d: np.hypot(d["x"][:, 0], d["x"][:, 1] - 3000.0).min() < 1800.0,
-                 then_s=70.0)
+                 then_s=LOITER_CHECKED_S)
     finally:
         if fly_proc.poll() is None:
             fly_proc.terminate()
@@ -463,7 +492,7 @@ def test_mavsdk_sees_home_in_air_arms_and_flies_goto(gains, tmp_path):
     north, east = d["x"][:, 0], d["x"][:, 1]
     dist = np.hypot(north - 0.0, east - 3000.0)
     assert dist.min() < 1800.0  # reached the 1.5 km loiter circle around the target
-    assert dist[-1] < 2000.0
+    _assert_loiters(d, dist, (0.0, 3000.0))
     # LOG_DECIMATE = 1: C-cast on the wire is 1.0f, whose bytes read as an int are 1065353216
     if ints.get("LOG_DECIMATE") == 1065353216:
         pytest.xfail("MAVSDK 4.1 decodes integer parameters C-cast only for ArduPilot autopilots; it ignores "
