@@ -192,5 +192,24 @@ class HilClient:
         self._send(_PACK_ACTUATORS(int(round(time_usec * 1e-6 * 1e6)), channels.LOCKSTEP_FLAG,
                                    *actuator_values(controls), mode))
 
+    def send_failsafe_controls(self, answered_time_usec: int, controls, *, armed: bool = True) -> None:
+        """HIL_ACTUATOR_CONTROLS of a failsafe (trim held while no HIL_SENSOR comes), after the
+        answer to the HIL_SENSOR of ``answered_time_usec`` (the last one stepped).
+
+        It answers no sensor period, so it must not read as one: a lockstep receiver pairs the
+        HIL_SENSOR of ``t`` with the first lockstep command stamped ``>= t`` (PX4's rule, this
+        package's plant's), and a command stamped with the last period's time would be taken as
+        that period's answer when the real one was lost (the plant re-sending it).  Stamped one
+        microsecond before that period, it is older than every period the plant can be waiting
+        for, and stale to a lockstep receiver (the link-fault model drops it as such before any
+        loss draw); a plant running in real time applies it as its newest command.  (Without the
+        lockstep flag it would be worse here: this plant takes an unflagged command arriving after
+        a HIL_SENSOR as that period's answer.)"""
+        if answered_time_usec < 1:
+            return  # (only the period at t = 0 answered: no older stamp; a lockstep plant has not stepped)
+        mode = M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+        self._send(_PACK_ACTUATORS(int(answered_time_usec) - 1, channels.LOCKSTEP_FLAG,
+                                   *actuator_values(controls), mode))
+
     def close(self) -> None:
         self.transport.close()

@@ -504,7 +504,8 @@ class Autopilot:
                                     M.MAV_SEVERITY_CRITICAL)
                     if self.meas is not None:
                         trim = self.controller.trim_controls(self.meas.airspeed_m_s)
-                        self.hil.send_controls(int(round(self.hil.time_s * 1e6)), trim, armed=self.flight.armed)
+                        # stamped so that no lockstep receiver takes it for the last period's answer
+                        self.hil.send_failsafe_controls(self._last_time_usec, trim, armed=self.flight.armed)
                 if self.failsafe and os.getppid() != self._parent_pid:
                     # whoever started us (fly, a replay, a campaign worker) is gone and the plant is silent:
                     # nobody will fly this aircraft again, so do not wait for ever

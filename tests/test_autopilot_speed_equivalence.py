@@ -95,8 +95,14 @@ def _is_wingsens(frame: bytes) -> bool:
 
 
 def _first_answers(answers: list) -> list:
-    """The first of the answers with the same time_usec (the answers of a lockstep flight are in time order)."""
-    return [a for k, a in enumerate(answers) if k == 0 or a[0] != answers[k - 1][0]]
+    """Each period's first answer: the answers stamped newer than every one before (the answers of a
+    lockstep flight are in time order; a second answer to a period has its stamp, a failsafe trim an
+    older one)."""
+    out = []
+    for a in answers:
+        if not out or a[0] > out[-1][0]:
+            out.append(a)
+    return out
 
 
 def _controls(frames: list[bytes]) -> list:
@@ -181,7 +187,7 @@ def test_the_replay_is_the_flight(recorded, gains, tmp_path):
         d.mkdir()
         replayed = _controls(bench.replay_autopilot("autopilot", periods, gains, feedback, d))
         # each period's first answer: on a loaded machine the live autopilot may also have held the trim
-        # (its 0.5 s wall-clock sensor-loss failsafe, stamped with the last period's time) or answered a
+        # (its 0.5 s wall-clock sensor-loss failsafe, stamped just before the last period's time) or answered a
         # period the plant sent again; neither is the step's answer, and a replay has no wall clock
         live, replayed = _first_answers(live), _first_answers(replayed)
         assert replayed == live[:len(replayed)] and len(replayed) >= len(live) - 2
@@ -258,3 +264,74 @@ def test_modal_filter_with_failing_sensors_is_the_frozen_one(gains):
         assert np.array_equal(new.innovation, ref.innovation) and np.array_equal(new.nis, ref.nis), k
         excluded |= set(new.failed)
     assert {m - 1, m - 2} <= excluded  # the stuck and the inconsistent channel were both excluded
+
+
+class _PlantEnd:
+    """The plant's end of the HIL link (hale_sitl.mavlink.hil.HilLink) reads these messages once."""
+
+    system_id, component_id = 1, 1
+
+    def __init__(self, msgs) -> None:
+        self.msgs, self.counters = list(msgs), LinkCounters()
+
+    def recv(self, timeout_s=0.0, time_s=None, max_messages=4096):
+        out, self.msgs = self.msgs, []
+        return out
+
+    def send(self, msg, time_s=None, peer=None) -> None:
+        pass
+
+
+@SHARED
+def test_the_failsafe_trim_is_no_answer_to_the_last_period(gains, recorded, tmp_path, monkeypatch):
+    """After its sensor-loss timeout the autopilot holds the trim (issue 13's note).  That command must
+    not read as the answer to the last period it stepped: a lockstep plant whose answer to that period
+    was lost sends it again and takes the first lockstep command stamped at or after it.  The receiver
+    here is the plant's own end of the link (HilLink's pairing); a plant in real time still gets the
+    trim as its newest command.  (The old autopilot stamped the trim with that period's time.)"""
+    import autopilot.main as apm
+    from hale_sitl.mavlink.hil import HilLink
+
+    bench = _bench()
+    periods = recorded["full"][1][:400]
+    monkeypatch.setattr(apm, "SENSOR_TIMEOUT_S", 0.05)
+    args = apm.build_parser().parse_args(["--hil", "udpout:127.0.0.1:9", "--gains", str(gains), "--feedback",
+                                          "full", "--airspeed", "50.0", "--no-gcs", "--log-dir", str(tmp_path)])
+    ap = apm.Autopilot(args, apm.GainSchedule.load(gains), tmp_path)
+    ap.hil.transport.close()
+    fake = bench.ReplayTransport(periods, light_messages=True)
+    ap.hil.transport = fake
+    say, polls = ap.events.say, [0]
+
+    def said(text, *a, **k):  # the failsafe's notice: its trim follows in the same pass of the loop
+        say(text, *a, **k)
+        if "data lost" in text:
+            ap.stop_reason = "test"
+
+    def recv(*a, _recv=fake.recv, **k):
+        polls[0] += 1
+        if polls[0] > 10**7:
+            ap.stop_reason = "no failsafe"
+        return _recv(*a, **k)
+
+    ap.events.say, fake.recv = said, recv
+    try:
+        ap.run()
+    finally:
+        ap.close()
+    assert ap.stop_reason == "test"
+    parser = FrameParser(LinkCounters(), light=True)
+    sent = [m for f in fake.sent for m, _ in parser.feed(f) if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+    assert len(sent) == len(periods) + 1
+    answer, trim = sent[-2], sent[-1]
+    want = np.float32(hil_client.actuator_values(ap.controller.trim_controls(ap.meas.airspeed_m_s))).tolist()
+    assert list(trim.controls) == want and list(answer.controls) != want
+    last_us = answer.time_usec  # the last period stepped (its real answer, lost on the way)
+
+    plant = HilLink(transport=_PlantEnd([trim]))
+    plant.poll(0.0)
+    assert plant.wait_for_actuators(last_us, timeout_s=0.0) is None  # not that period's answer
+    assert list(plant.latest.controls[:7]) == want[:7]  # the newest command, for a plant in real time
+    plant = HilLink(transport=_PlantEnd([answer]))  # the harness: the real answer is taken
+    plant.poll(0.0)
+    assert plant.wait_for_actuators(last_us, timeout_s=0.0) is not None
