@@ -18,8 +18,11 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as M
 
 from hale_sitl.mavlink import channels, codec, elastic, fastcodec, wingsens
+from hale_sitl.mavlink.fastcodec import LightMessage
 from hale_sitl.mavlink.streams import StreamScheduler
 from hale_sitl.mavlink.transport import open_link
+
+from . import hil_decode
 
 ELASTIC_MSG_ID = M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY
 REQUEST_RETRY_S = 0.5
@@ -143,33 +146,43 @@ class HilClient:
         frames = []
         for msg in self.transport.recv(timeout_s, time_s=self.time_s):
             kind = msg.get_type()
+            # the period's messages from their wire values when the link gives light records
+            w = msg.wire_fields() if isinstance(msg, LightMessage) else None
             if kind == "HIL_STATE_QUATERNION":
-                self.state = codec.decode_hil_state_quaternion(msg)
+                self.state = (codec.decode_hil_state_quaternion(msg) if w is None
+                              else codec.decode_hil_state_quaternion_wire(w))
             elif kind == "DEBUG_FLOAT_ARRAY":
-                if wingsens.is_wingsens(msg):
+                if w is None:
+                    name = None
+                else:
+                    name = hil_decode.array_name(w)
+                    if name != hil_decode.WINGSENS_NAME and name != hil_decode.ELASTIC_NAME:
+                        continue  # another array: neither decoder takes it
+                if name == hil_decode.WINGSENS_NAME or (name is None and wingsens.is_wingsens(msg)):
                     try:
-                        _t, lay, values = wingsens.decode_wingsens(msg)
+                        _t, lay, values = wingsens.decode_wingsens(msg) if w is None else hil_decode.wingsens_of(w)
                     except ValueError:
                         self.malformed += 1
                         continue
-                    self._wing = (msg.time_usec, lay, values)
+                    self._wing = (w[0] if w is not None else msg.time_usec, lay, values)
                     continue
-                sample = self._decoder.feed(msg)
+                sample = self._decoder.feed(msg) if w is None else hil_decode.elastic_of(w, self._decoder, msg)
                 if sample is not None:
                     self.elastic = sample
             elif kind == "HIL_GPS":
-                self.gps = self._gps_fresh = codec.decode_hil_gps(msg)
+                self.gps = self._gps_fresh = codec.decode_hil_gps(msg) if w is None else codec.decode_hil_gps_wire(w)
             elif kind == "HIL_SENSOR":
-                imu = codec.decode_hil_sensor(msg)
-                self.time_s = msg.time_usec * 1e-6
+                imu = codec.decode_hil_sensor(msg) if w is None else codec.decode_hil_sensor_wire(w)
+                time_usec = msg.time_usec if w is None else w[0]
+                self.time_s = time_usec * 1e-6
                 if self._heartbeat.due(self.time_s):
                     self.heartbeat(armed=armed, critical=critical)
-                w = self._wing
-                fresh = w is not None and w[0] == msg.time_usec
-                frames.append(Frame(msg.time_usec, imu, self.state, self.elastic, self._gps_fresh,
+                wg = self._wing
+                fresh = wg is not None and wg[0] == time_usec
+                frames.append(Frame(time_usec, imu, self.state, self.elastic, self._gps_fresh,
                                     self.time_s - self.state.time_s if self.state is not None else 0.0,
                                     self.time_s - self.elastic.time_s if self.elastic is not None else 0.0,
-                                    w[2] if fresh else None, w[1] if fresh else -1))
+                                    wg[2] if fresh else None, wg[1] if fresh else -1))
                 self._gps_fresh = None
                 self.frames += 1
                 self.last_frame_wall = time.monotonic()

@@ -222,6 +222,50 @@ def decode_hil_state_quaternion(msg) -> StateTruth:
                   msg.true_airspeed * 1e-2, msg.ind_airspeed * 1e-2, _euler(qw, qx, qy, qz))
 
 
+# Decoders of the same three messages from their payload's values in wire order (a light record's
+# ``wire_fields()``, hale_sitl.mavlink.fastcodec): the records above, the same arithmetic on the
+# same numbers, without a message object's attributes (the autopilot's receiving end).
+_WIRE_ORDER = {
+    mavlink.MAVLink_hil_sensor_message: ("time_usec", "xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag",
+                                         "ymag", "zmag", "abs_pressure", "diff_pressure", "pressure_alt",
+                                         "temperature", "fields_updated", "id"),
+    mavlink.MAVLink_hil_gps_message: ("time_usec", "lat", "lon", "alt", "eph", "epv", "vel", "vn", "ve", "vd", "cog",
+                                      "fix_type", "satellites_visible", "id", "yaw"),
+    mavlink.MAVLink_hil_state_quaternion_message: ("time_usec", "attitude_quaternion", "rollspeed", "pitchspeed",
+                                                   "yawspeed", "lat", "lon", "alt", "vx", "vy", "vz",
+                                                   "ind_airspeed", "true_airspeed", "xacc", "yacc", "zacc"),
+}
+for _cls, _order in _WIRE_ORDER.items():
+    if tuple(_cls.ordered_fieldnames) != _order:  # the positions below are these
+        raise ImportError(f"pymavlink's {_cls.msgname} wire order is not the one decode_*_wire reads")
+
+
+def decode_hil_sensor_wire(w) -> ImuSample:
+    """:func:`decode_hil_sensor` of ``HIL_SENSOR``'s values in wire order."""
+    return _IMU(w[0] * 1e-6, np.array(w[1:4], dtype=float), np.array(w[4:7], dtype=float),
+                np.array(w[7:10], dtype=float), w[10] * PA_PER_HPA, w[11] * PA_PER_HPA, w[12], w[13])
+
+
+def decode_hil_gps_wire(w) -> GpsSample:
+    """:func:`decode_hil_gps` of ``HIL_GPS``'s values in wire order."""
+    return _GPS(w[0] * 1e-6, w[1] * 1e-7, w[2] * 1e-7, w[3] * 1e-3,
+                np.array([float(w[7]) * 1e-2, float(w[8]) * 1e-2, float(w[9]) * 1e-2]),
+                w[4] * 1e-2, w[5] * 1e-2, w[11], w[12])
+
+
+def decode_hil_state_quaternion_wire(w) -> StateTruth:
+    """:func:`decode_hil_state_quaternion` of ``HIL_STATE_QUATERNION``'s values in wire order
+    (the quaternion is w[1:5])."""
+    qw, qx, qy, qz = w[1], w[2], w[3], w[4]  # (floats: struct's "f")
+    g = G0_M_S2
+    return _TRUTH(w[0] * 1e-6, w[8] * 1e-7, w[9] * 1e-7, w[10] * 1e-3,
+                  np.array([float(w[11]) * 1e-2, float(w[12]) * 1e-2, float(w[13]) * 1e-2]),
+                  np.array([qw, qx, qy, qz]),
+                  np.array(w[5:8], dtype=float),
+                  np.array([float(w[16]) * g * 1e-3, float(w[17]) * g * 1e-3, float(w[18]) * g * 1e-3]),
+                  w[15] * 1e-2, w[14] * 1e-2, _euler(qw, qx, qy, qz))
+
+
 # ------------------------------------------------------------- GCS streams
 def encode_attitude(truth: StateTruth):
     """StateTruth -> ``ATTITUDE`` (roll/pitch/yaw [rad] computed from the

@@ -283,16 +283,28 @@ class LightMessage:
     _header = property(get_header)
     """As on a pymavlink message (code that copies the sender's ids from a message reads it)."""
 
+    def wire_fields(self) -> tuple:
+        """The payload's values in wire order (pymavlink's ``ordered_fieldnames``, arrays flattened,
+        char fields as their raw bytes): what the message's ``struct`` unpacks."""
+        return self._t
+
 
 def _char_field(raw: bytes) -> str:
     """pymavlink's ``str`` of a char field (its message constructors' conversion)."""
     return raw.rstrip(b"\x00").split(b"\x00", 1)[0].decode("ascii", errors="replace")
 
 
+_LAZY_FIELDS = (mavlink.MAVLink_hil_sensor_message, mavlink.MAVLink_hil_gps_message,
+                mavlink.MAVLink_hil_state_quaternion_message, mavlink.MAVLink_debug_float_array_message)
+"""Hot messages whose light records set their fields on the first read of one: what the plant sends
+the autopilot every period, which the autopilot's HIL client decodes from :meth:`LightMessage.wire_fields`
+(the unpacked payload) without reading the fields (a 58-float list, a name string, a dozen
+attributes a message it would build for nothing)."""
+
+
 def _light_maker(layout: _Layout):
     """A generated ``make(wire_tuple, frame) -> LightMessage subclass instance`` for ``layout``."""
-    cls = type(f"Light_{layout.name}", (LightMessage,), {"_type": layout.name, "_msg_id": layout.msg_id})
-    lines = ["def make(t, frame):", "    m = new(C)", "    m._frame = frame"]
+    lines = ["def fill(m, t):"]
     for name, (at, width, is_array, is_char) in zip(layout.cls.fieldnames, layout._unpack_plan):
         if is_array:
             lines.append(f"    m.{name} = list(t[{at}:{at + width}])")
@@ -301,9 +313,24 @@ def _light_maker(layout: _Layout):
             lines.append(f"    m.{name} = char(t[{at}])")
         else:
             lines.append(f"    m.{name} = t[{at}]")
-    lines.append("    return m")
-    ns = {"new": object.__new__, "C": cls, "char": _char_field}
+    ns = {"char": _char_field}
     exec("\n".join(lines) + "\n", ns)  # noqa: S102 -- generated from the dialect
+    fill = ns["fill"]
+    attrs = {"_type": layout.name, "_msg_id": layout.msg_id}
+    lazy = layout.cls in _LAZY_FIELDS
+    if lazy:
+        def __getattr__(self, name, _fill=fill):  # noqa: N807 -- the fields, set on the first read of one
+            if name.startswith("__") or "_t" not in self.__dict__ or "_filled" in self.__dict__:
+                raise AttributeError(name)
+            self._filled = True
+            _fill(self, self._t)
+            return getattr(self, name)
+
+        attrs["__getattr__"] = __getattr__
+    cls = type(f"Light_{layout.name}", (LightMessage,), attrs)
+    ns = {"new": object.__new__, "C": cls, "fill": fill}
+    exec("def make(t, frame):\n    m = new(C)\n    m._frame = frame\n    m._t = t\n"
+         + ("" if lazy else "    fill(m, t)\n") + "    return m\n", ns)  # noqa: S102
     return ns["make"]
 
 
