@@ -98,6 +98,18 @@ class Measurement:
     east_m: float
 
 
+def measurement(time_s: float, z: np.ndarray, airspeed_m_s: float, alt_m: float, north_m: float,
+                east_m: float) -> Measurement:
+    """``Measurement(...)`` built without the frozen dataclass's ``__init__`` (an
+    ``object.__setattr__`` a field, every sensor period): the same record (``==``, ``repr``)."""
+    m = _new(Measurement)
+    m.__dict__.update(time_s=time_s, z=z, airspeed_m_s=airspeed_m_s, alt_m=alt_m, north_m=north_m, east_m=east_m)
+    return m
+
+
+_new = object.__new__
+
+
 @dataclass(frozen=True)
 class Targets:
     """What the flight mode asks for."""
@@ -110,6 +122,15 @@ class Targets:
     """-1..1: bank reference as a fraction of the limit when no heading is held."""
     pitch_stick: float = 0.0
     """-1..1: pitch offset as a fraction of the limit when no altitude is held."""
+
+
+def targets(lateral: Lateral, altitude_m: float | None, airspeed_m_s: float, roll_stick: float,
+            pitch_stick: float) -> Targets:
+    """``Targets(...)`` of every field, without the frozen dataclass's ``__init__`` (see :func:`measurement`)."""
+    t = _new(Targets)
+    t.__dict__.update(lateral=lateral, altitude_m=altitude_m, airspeed_m_s=airspeed_m_s, roll_stick=roll_stick,
+                      pitch_stick=pitch_stick)
+    return t
 
 
 @dataclass

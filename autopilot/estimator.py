@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .control import Measurement
+from .control import Measurement, measurement
 from .geo import LocalFrame
 from .modal_kf import ModalFilter
 from .nav_ekf import NavEKF, NavNoise
@@ -208,8 +208,7 @@ class Estimator:
         pos = nav.shared_kinematics()[2].tolist()  # after the fusion
         z[self._i_pos_att] = (*pos, *euler)
         self.z = z
-        return Measurement(time_s=t, z=z, airspeed_m_s=self.airspeed_m_s, alt_m=nav.alt_m,
-                           north_m=pos[0], east_m=pos[1])
+        return measurement(t, z, self.airspeed_m_s, nav.alt_m, pos[0], pos[1])
 
     def finish(self) -> None:
         """What :meth:`update` left for after the answer, as it only serves later periods and the

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as M
 
 from . import guidance, modes
-from .control import Measurement, Targets
+from .control import Measurement, Targets, targets
 from .geo import LocalFrame
 
 FORCE_DISARM_MAGIC = 21196
@@ -199,8 +199,7 @@ class FlightManager:
         elif mode == modes.AUTO:
             lat, alt = self._auto(pos, m)
         self.lateral = lat
-        return Targets(lateral=lat, altitude_m=alt, airspeed_m_s=V, roll_stick=self.sticks["roll"],
-                       pitch_stick=self.sticks["pitch"])
+        return targets(lat, alt, V, self.sticks["roll"], self.sticks["pitch"])
 
     def _fly_to_then_loiter(self, pos, m, target, alt):
         if target is None:

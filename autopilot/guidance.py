@@ -79,7 +79,14 @@ def loiter(pos_ne, centre_ne, radius_m: float, speed_m_s: float, *, clockwise: b
 
 
 def heading_hold(heading_rad: float) -> Lateral:
-    return Lateral(wrap_pi(heading_rad))
+    # the same heading every step of a heading hold: the same (immutable) record as last time
+    held = _held
+    if held[0] != heading_rad or held[1] is None:
+        held[:] = [heading_rad, Lateral(wrap_pi(heading_rad))]
+    return held[1]
+
+
+_held: list = [None, None]  # (heading_rad, its Lateral) of the last heading_hold
 
 
 WINGS_LEVEL = Lateral(None)

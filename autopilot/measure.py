@@ -13,10 +13,11 @@ import re
 
 import numpy as np
 
-from .control import Measurement
+from .control import Measurement, measurement
 from .geo import LocalFrame
 from .nav_ekf import dcm_from_quat
 
+FLOAT64 = np.dtype(np.float64)
 _ELASTIC = re.compile(r"^(q_r|q_l|xi_r|xi_l|s_r|s_l|eta_r|eta_l)(\d+)$")
 
 
@@ -88,12 +89,15 @@ class MeasurementBuilder:
         src = [n, e, d, *np.asarray(state.euler_rad, float)[:3].tolist(), *uvw.tolist(),
                *np.asarray(state.omega_b_rad_s, float)[:3].tolist()]
         if elastic_sample is not None and self._whole is not None:
-            arrays = [getattr(elastic_sample, attr) for attr, _ in self._whole]
-            if all(type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (k,)
-                   for a, (_, k) in zip(arrays, self._whole)):
-                z = np.concatenate((src, *arrays))[self._take]  # (the loop's values, in one call)
-                return Measurement(time_s=time_s, z=z, airspeed_m_s=float(state.airspeed_true_m_s),
-                                   alt_m=float(state.alt_m), north_m=n, east_m=e)
+            arrays = [src]
+            for attr, k in self._whole:  # (a loop, not all() of a generator: ~4 % of a period's instructions)
+                a = getattr(elastic_sample, attr)
+                if type(a) is not np.ndarray or a.shape != (k,) or not (a.dtype is FLOAT64 or a.dtype == FLOAT64):
+                    break
+                arrays.append(a)
+            else:
+                z = np.concatenate(arrays)[self._take]  # (the loop's values, in one call)
+                return measurement(time_s, z, float(state.airspeed_true_m_s), float(state.alt_m), n, e)
         if elastic_sample is not None:
             for attr, _at, ks, n_need in self._elastic_groups:
                 v = np.asarray(getattr(elastic_sample, attr))[ks]
@@ -103,5 +107,4 @@ class MeasurementBuilder:
         else:
             src += [0.0] * self._n_elastic
         z = np.array(src, dtype=float)[self._take]
-        return Measurement(time_s=time_s, z=z, airspeed_m_s=float(state.airspeed_true_m_s),
-                           alt_m=float(state.alt_m), north_m=n, east_m=e)
+        return measurement(time_s, z, float(state.airspeed_true_m_s), float(state.alt_m), n, e)
