@@ -300,10 +300,12 @@ class Controller:
             u[THRUST] = 0.0
         c = (u / self.scale).tolist()
         lower, upper = self._lower, self._upper
-        sat_hi, sat_lo, clipped = [], [], []
+        sat_hi, sat_lo, sat, clipped = [], [], [], []
         for ci, lo, hi in zip(c, lower, upper):
-            sat_hi.append(ci >= hi)
-            sat_lo.append(ci <= lo)
+            at_hi, at_lo = ci >= hi, ci <= lo
+            sat_hi.append(at_hi)
+            sat_lo.append(at_lo)
+            sat.append(at_hi or at_lo)
             # numpy's clip, element by element: max(x, lo) = x if x > lo or x is NaN, then min(., hi) likewise
             ci = ci if (ci > lo or ci != ci) else lo
             clipped.append(ci if (ci < hi or ci != ci) else hi)
@@ -325,7 +327,7 @@ class Controller:
                 if not elev_sat:
                     r.int_h = _clamp(r.int_h + L.altitude_integral_gain * eh * dt,
                                             -L.altitude_integral_max_rad, L.altitude_integral_max_rad)
-        out = ControlOutput(controls=controls, inputs=u, saturated=np.array([h or lo for h, lo in zip(sat_hi, sat_lo)]), nav_roll_rad=r.phi,
+        out = ControlOutput(controls=controls, inputs=u, saturated=np.array(sat), nav_roll_rad=r.phi,
                             nav_pitch_rad=theta_ref, nav_heading_rad=r.psi, altitude_ref_m=r.h,
                             airspeed_ref_m_s=r.V, scheduled_speed_m_s=op.speed_m_s)
         self.last = out

@@ -101,8 +101,9 @@ class FrameParser:
         ``out`` as ``(message, frame)``, counted received); the index of the first byte that is
         not one (``len(buf)`` when all are), from where the general scan goes on."""
         i, n = 0, len(buf)
-        c = self.counters
         check = self._check_and_decode
+        light = fastcodec.decode_checked_light if self.light else None  # (_check_and_decode's first try)
+        taken = len(out)
         while i + 12 <= n and buf[i] == MAGIC_V2 and len(out) < MAX_FRAMES_PER_DATAGRAM:
             flags = buf[i + 2]
             if flags & ~_SIGNED:
@@ -111,12 +112,14 @@ class FrameParser:
             if i + total > n:
                 break
             frame = buf[i:i + total]
-            msg, _reason = check(frame)
+            msg = light(frame) if light is not None else None
             if msg is None:
-                break  # the general scan counts it, as without the walk
+                msg, _reason = check(frame)
+                if msg is None:
+                    break  # the general scan counts it, as without the walk
             out.append((msg, frame))
-            c.received += 1
             i += total
+        self.counters.received += len(out) - taken
         return i
 
     def feed(self, data: bytes, stream: bool = False) -> list[tuple[object, bytes]]:
