@@ -63,19 +63,24 @@ def test_wire_elastic_samples_are_the_old_unpack(signed):
 @pytest.mark.parametrize("signed", [False, True])
 def test_wire_wingsens_readings_are_the_old_decode(signed):
     rng = np.random.default_rng(51 + signed)
-    refused = 0
+    outcomes = []
     for frame, ref in _frames(M.MAVLink_debug_float_array_message, rng, 300, signed, _wingsens_args):
         w = _light(frame).wire_fields()
         assert hil_decode.array_name(w) == hil_decode.WINGSENS_NAME
-        try:
-            expected = _old_wingsens(ref)
-        except ValueError:
-            refused += 1
-            with pytest.raises(ValueError):
-                hil_decode.wingsens_of(w)
-            continue
-        _same_bits(hil_decode.wingsens_of(w), expected)
-    assert refused > 0
+        got, want = _outcome(hil_decode.wingsens_of, w), _outcome(_old_wingsens, ref)
+        assert got[1] is want[1]  # refused (ValueError) by both, or by neither
+        if want[1] is None:
+            _same_bits(got[0], want[0])
+        outcomes.append(want[1])
+    assert ValueError in outcomes and None in outcomes
+
+
+def _outcome(decode, arg):
+    """(result, None) or (None, the ValueError's type)."""
+    try:
+        return decode(arg), None
+    except ValueError as e:
+        return None, type(e)
 
 
 def test_array_names_as_pymavlink_compares_them():

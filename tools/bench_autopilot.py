@@ -16,6 +16,11 @@ Two measurements:
     python tools/bench_autopilot.py replay /tmp/rec --feedback full [--profile] \
         [--packages autopilot,tests.test_autopilot_speed_reference]
 
+On a loaded machine (CPU time moves with the load), ``instructions`` counts the replay's machine
+instructions per period under valgrind (deterministic; ~1 min of setup)::
+
+    python tools/bench_autopilot.py instructions /tmp/rec --feedback full [--periods 1000]
+
 ``--packages`` times several copies of the autopilot on the same recording, alternated: the
 package ``autopilot`` and the frozen copy of it as it was before issue 9's changes
 (tests/test_autopilot_speed_reference) give the before/after of one session.  With ``--profile``
@@ -324,12 +329,9 @@ class ReplayTransport:
         pass
 
 
-def replay_autopilot(package, periods, gains, feedback: str, log_dir, timer=None, answers=None) -> list[bytes]:
-    """Fly ``package``'s autopilot (``autopilot``, or a copy of it) through the recorded periods
-    without sockets; returns every frame it sent (HIL_ACTUATOR_CONTROLS and the rest), in order.
-    ``timer(n_steps)`` is called after each step when given; ``answers`` (a list), when given,
-    gets each period's time [s, perf_counter] from the start of its receive to the end of its
-    answer (``HilClient.send_controls``): the autopilot's share of the lockstep's critical path."""
+def replay_setup(package, periods, gains, feedback: str, log_dir):
+    """``package``'s autopilot with the recorded periods as its HIL link (:class:`ReplayTransport`,
+    light records when the link it opened gives them): ``(autopilot, transport)``."""
     import importlib
 
     apm = importlib.import_module(f"{package}.main")
@@ -338,9 +340,18 @@ def replay_autopilot(package, periods, gains, feedback: str, log_dir, timer=None
     args = apm.build_parser().parse_args(argv)
     ap = apm.Autopilot(args, apm.GainSchedule.load(gains), Path(log_dir))
     ap.hil.transport.close()
-    # the messages as the link the autopilot opened gives them (light records or pymavlink's)
     fake = ReplayTransport(periods, light_messages=getattr(ap.hil.transport, "light_messages", False))
     ap.hil.transport = fake
+    return ap, fake
+
+
+def replay_autopilot(package, periods, gains, feedback: str, log_dir, timer=None, answers=None) -> list[bytes]:
+    """Fly ``package``'s autopilot (``autopilot``, or a copy of it) through the recorded periods
+    without sockets; returns every frame it sent (HIL_ACTUATOR_CONTROLS and the rest), in order.
+    ``timer(n_steps)`` is called after each step when given; ``answers`` (a list), when given,
+    gets each period's time [s, perf_counter] from the start of its receive to the end of its
+    answer (``HilClient.send_controls``): the autopilot's share of the lockstep's critical path."""
+    ap, fake = replay_setup(package, periods, gains, feedback, log_dir)
     if answers is not None:
         clock, started = time.perf_counter, [0.0]
         poll, send = ap.hil.poll, ap.hil.send_controls
@@ -426,6 +437,45 @@ def replay(args) -> dict:
     return out
 
 
+def instructions(args) -> dict:
+    """Machine instructions per period of the replay (``instructions``): the periods after the
+    warm-up replayed inside ``functools.reduce``, run under valgrind's callgrind collecting only
+    within that call (``--toggle-collect=functools_reduce``).  Deterministic (``PYTHONHASHSEED=0``):
+    a figure a loaded machine does not move, for comparing two trees; it counts work, not time
+    (a numpy call or a cache miss costs more time per instruction than the interpreter)."""
+    if args.inner:
+        import functools
+
+        periods = tlog_periods(Path(args.log_dir) / "autopilot-hil.tlog")
+        warm = int(args.warmup_s * 250)
+        with tempfile.TemporaryDirectory() as d:
+            ap, _fake = replay_setup(args.package, periods[:warm + args.periods], args.gains or gains_path(),
+                                     args.feedback, d)
+
+            def one(_acc, _k):
+                for fr in ap.hil.poll(0.0, armed=ap.flight.armed):
+                    ap._last_time_usec = fr.time_usec
+                    ap.step(fr)
+
+            for k in range(warm):
+                one(None, k)
+            functools.reduce(one, range(args.periods), None)
+            ap.close()
+        return {}
+    gains = args.gains or str(gains_path())
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "callgrind.out"
+        cmd = ["valgrind", "--tool=callgrind", "--collect-atstart=no", "--toggle-collect=functools_reduce",
+               f"--callgrind-out-file={out}", sys.executable, str(Path(__file__).resolve()), "instructions",
+               args.log_dir, "--inner", "--feedback", args.feedback, "--periods", str(args.periods),
+               "--warmup-s", str(args.warmup_s), "--package", args.package, "--gains", gains]
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                       env={**os.environ, "PYTHONHASHSEED": "0"})
+        total = next(int(line.split()[-1]) for line in out.read_text().splitlines() if line.startswith("totals:"))
+    return {"feedback": args.feedback, "package": args.package, "periods": args.periods,
+            "instructions_per_period": round(total / args.periods)}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -456,9 +506,21 @@ def main(argv=None) -> int:
     rp.add_argument("--repeats", type=int, default=2, help="un-profiled runs of each package (2)")
     rp.add_argument("--profile", action="store_true", help="and one cProfile run each: the breakdown per component")
     rp.add_argument("--pstats", default=None)
+    ic = sub.add_parser("instructions", help="machine instructions per period of the replay (valgrind callgrind)")
+    ic.add_argument("log_dir", help="a flight's log folder (its autopilot-hil.tlog)")
+    ic.add_argument("--feedback", choices=("full", "rigid", "estimated"), default="full")
+    ic.add_argument("--periods", type=int, default=1000, help="periods counted after the warm-up (1000)")
+    ic.add_argument("--warmup-s", type=float, default=3.0)
+    ic.add_argument("--gains", default=None)
+    ic.add_argument("--package", default="autopilot")
+    ic.add_argument("--inner", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.cmd == "live":
         res = live(args)
+    elif args.cmd == "instructions":
+        res = instructions(args)
+        if args.inner:
+            return 0
     else:
         res = replay(args)
     print(json.dumps(res, indent=1))
