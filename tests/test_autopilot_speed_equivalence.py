@@ -335,3 +335,19 @@ def test_the_failsafe_trim_is_no_answer_to_the_last_period(gains, recorded, tmp_
     plant = HilLink(transport=_PlantEnd([answer]))  # the harness: the real answer is taken
     plant.poll(0.0)
     assert plant.wait_for_actuators(last_us, timeout_s=0.0) is not None
+
+
+@SHARED
+def test_the_replay_answers_a_period_sent_again_without_stepping_it(gains, recorded, tmp_path):
+    """The harness as the live loop (Autopilot.run): a period the plant sends again after its lockstep
+    timeout (a loaded machine) is answered again with the same commands and not stepped a second time,
+    so a replay of such a flight stays the flight."""
+    bench = _bench()
+    periods = recorded["full"][1][:600]
+    for d in ("once", "again"):
+        (tmp_path / d).mkdir()
+    once = _controls(bench.replay_autopilot("autopilot", periods, gains, "full", tmp_path / "once"))
+    again = _controls(bench.replay_autopilot("autopilot", periods[:300] + [periods[299]] + periods[300:], gains,
+                                             "full", tmp_path / "again"))
+    assert again[300] == again[299] == once[299]
+    assert again[:300] + again[301:] == once

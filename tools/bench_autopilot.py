@@ -369,6 +369,11 @@ def replay_autopilot(package, periods, gains, feedback: str, log_dir, timer=None
     try:
         for _ in range(len(periods)):
             for fr in ap.hil.poll(0.0, armed=ap.flight.armed):
+                if fr.time_usec <= ap._last_time_usec:
+                    # a period the plant sent again (its lockstep timeout, on a loaded machine): answered
+                    # again and never stepped twice, as Autopilot.run does
+                    ap.hil.send_controls(fr.time_usec, ap.controls, armed=ap.flight.armed)
+                    continue
                 ap._last_time_usec = fr.time_usec
                 ap.step(fr)
                 n += 1
