@@ -98,6 +98,18 @@ class Measurement:
     east_m: float
 
 
+def measurement(time_s: float, z: np.ndarray, airspeed_m_s: float, alt_m: float, north_m: float,
+                east_m: float) -> Measurement:
+    """``Measurement(...)`` built without the frozen dataclass's ``__init__`` (an
+    ``object.__setattr__`` a field, every sensor period): the same record (``==``, ``repr``)."""
+    m = _new(Measurement)
+    m.__dict__.update(time_s=time_s, z=z, airspeed_m_s=airspeed_m_s, alt_m=alt_m, north_m=north_m, east_m=east_m)
+    return m
+
+
+_new = object.__new__
+
+
 @dataclass(frozen=True)
 class Targets:
     """What the flight mode asks for."""
@@ -110,6 +122,15 @@ class Targets:
     """-1..1: bank reference as a fraction of the limit when no heading is held."""
     pitch_stick: float = 0.0
     """-1..1: pitch offset as a fraction of the limit when no altitude is held."""
+
+
+def targets(lateral: Lateral, altitude_m: float | None, airspeed_m_s: float, roll_stick: float,
+            pitch_stick: float) -> Targets:
+    """``Targets(...)`` of every field, without the frozen dataclass's ``__init__`` (see :func:`measurement`)."""
+    t = _new(Targets)
+    t.__dict__.update(lateral=lateral, altitude_m=altitude_m, airspeed_m_s=airspeed_m_s, roll_stick=roll_stick,
+                      pitch_stick=pitch_stick)
+    return t
 
 
 @dataclass
@@ -279,10 +300,12 @@ class Controller:
             u[THRUST] = 0.0
         c = (u / self.scale).tolist()
         lower, upper = self._lower, self._upper
-        sat_hi, sat_lo, clipped = [], [], []
+        sat_hi, sat_lo, sat, clipped = [], [], [], []
         for ci, lo, hi in zip(c, lower, upper):
-            sat_hi.append(ci >= hi)
-            sat_lo.append(ci <= lo)
+            at_hi, at_lo = ci >= hi, ci <= lo
+            sat_hi.append(at_hi)
+            sat_lo.append(at_lo)
+            sat.append(at_hi or at_lo)
             # numpy's clip, element by element: max(x, lo) = x if x > lo or x is NaN, then min(., hi) likewise
             ci = ci if (ci > lo or ci != ci) else lo
             clipped.append(ci if (ci < hi or ci != ci) else hi)
@@ -304,7 +327,7 @@ class Controller:
                 if not elev_sat:
                     r.int_h = _clamp(r.int_h + L.altitude_integral_gain * eh * dt,
                                             -L.altitude_integral_max_rad, L.altitude_integral_max_rad)
-        out = ControlOutput(controls=controls, inputs=u, saturated=np.array([h or lo for h, lo in zip(sat_hi, sat_lo)]), nav_roll_rad=r.phi,
+        out = ControlOutput(controls=controls, inputs=u, saturated=np.array(sat), nav_roll_rad=r.phi,
                             nav_pitch_rad=theta_ref, nav_heading_rad=r.psi, altitude_ref_m=r.h,
                             airspeed_ref_m_s=r.V, scheduled_speed_m_s=op.speed_m_s)
         self.last = out

@@ -18,8 +18,11 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as M
 
 from hale_sitl.mavlink import channels, codec, elastic, fastcodec, wingsens
+from hale_sitl.mavlink.fastcodec import LightMessage
 from hale_sitl.mavlink.streams import StreamScheduler
 from hale_sitl.mavlink.transport import open_link
+
+from . import hil_decode
 
 ELASTIC_MSG_ID = M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY
 REQUEST_RETRY_S = 0.5
@@ -143,33 +146,43 @@ class HilClient:
         frames = []
         for msg in self.transport.recv(timeout_s, time_s=self.time_s):
             kind = msg.get_type()
+            # the period's messages from their wire values when the link gives light records
+            w = msg.wire_fields() if isinstance(msg, LightMessage) else None
             if kind == "HIL_STATE_QUATERNION":
-                self.state = codec.decode_hil_state_quaternion(msg)
+                self.state = (codec.decode_hil_state_quaternion(msg) if w is None
+                              else codec.decode_hil_state_quaternion_wire(w))
             elif kind == "DEBUG_FLOAT_ARRAY":
-                if wingsens.is_wingsens(msg):
+                if w is None:
+                    name = None
+                else:
+                    name = hil_decode.array_name(w)
+                    if name != hil_decode.WINGSENS_NAME and name != hil_decode.ELASTIC_NAME:
+                        continue  # another array: neither decoder takes it
+                if name == hil_decode.WINGSENS_NAME or (name is None and wingsens.is_wingsens(msg)):
                     try:
-                        _t, lay, values = wingsens.decode_wingsens(msg)
+                        _t, lay, values = wingsens.decode_wingsens(msg) if w is None else hil_decode.wingsens_of(w)
                     except ValueError:
                         self.malformed += 1
                         continue
-                    self._wing = (msg.time_usec, lay, values)
+                    self._wing = (w[0] if w is not None else msg.time_usec, lay, values)
                     continue
-                sample = self._decoder.feed(msg)
+                sample = self._decoder.feed(msg) if w is None else hil_decode.elastic_of(w, self._decoder, msg)
                 if sample is not None:
                     self.elastic = sample
             elif kind == "HIL_GPS":
-                self.gps = self._gps_fresh = codec.decode_hil_gps(msg)
+                self.gps = self._gps_fresh = codec.decode_hil_gps(msg) if w is None else codec.decode_hil_gps_wire(w)
             elif kind == "HIL_SENSOR":
-                imu = codec.decode_hil_sensor(msg)
-                self.time_s = msg.time_usec * 1e-6
+                imu = codec.decode_hil_sensor(msg) if w is None else codec.decode_hil_sensor_wire(w)
+                time_usec = msg.time_usec if w is None else w[0]
+                self.time_s = time_usec * 1e-6
                 if self._heartbeat.due(self.time_s):
                     self.heartbeat(armed=armed, critical=critical)
-                w = self._wing
-                fresh = w is not None and w[0] == msg.time_usec
-                frames.append(Frame(msg.time_usec, imu, self.state, self.elastic, self._gps_fresh,
+                wg = self._wing
+                fresh = wg is not None and wg[0] == time_usec
+                frames.append(Frame(time_usec, imu, self.state, self.elastic, self._gps_fresh,
                                     self.time_s - self.state.time_s if self.state is not None else 0.0,
                                     self.time_s - self.elastic.time_s if self.elastic is not None else 0.0,
-                                    w[2] if fresh else None, w[1] if fresh else -1))
+                                    wg[2] if fresh else None, wg[1] if fresh else -1))
                 self._gps_fresh = None
                 self.frames += 1
                 self.last_frame_wall = time.monotonic()
@@ -190,6 +203,25 @@ class HilClient:
         # the fields of channels.encode_hil_actuator_controls(time_usec * 1e-6, controls, lockstep=True, mode=mode),
         # framed by hale_sitl.mavlink.fastcodec without a pymavlink message object: pymavlink's bytes, faster
         self._send(_PACK_ACTUATORS(int(round(time_usec * 1e-6 * 1e6)), channels.LOCKSTEP_FLAG,
+                                   *actuator_values(controls), mode))
+
+    def send_failsafe_controls(self, answered_time_usec: int, controls, *, armed: bool = True) -> None:
+        """HIL_ACTUATOR_CONTROLS of a failsafe (trim held while no HIL_SENSOR comes), after the
+        answer to the HIL_SENSOR of ``answered_time_usec`` (the last one stepped).
+
+        It answers no sensor period, so it must not read as one: a lockstep receiver pairs the
+        HIL_SENSOR of ``t`` with the first lockstep command stamped ``>= t`` (PX4's rule, this
+        package's plant's), and a command stamped with the last period's time would be taken as
+        that period's answer when the real one was lost (the plant re-sending it).  Stamped one
+        microsecond before that period, it is older than every period the plant can be waiting
+        for, and stale to a lockstep receiver (the link-fault model drops it as such before any
+        loss draw); a plant running in real time applies it as its newest command.  (Without the
+        lockstep flag it would be worse here: this plant takes an unflagged command arriving after
+        a HIL_SENSOR as that period's answer.)"""
+        if answered_time_usec < 1:
+            return  # (only the period at t = 0 answered: no older stamp; a lockstep plant has not stepped)
+        mode = M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+        self._send(_PACK_ACTUATORS(int(answered_time_usec) - 1, channels.LOCKSTEP_FLAG,
                                    *actuator_values(controls), mode))
 
     def close(self) -> None:
