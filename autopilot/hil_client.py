@@ -51,7 +51,7 @@ def actuator_values(controls) -> list[float]:
 
 @dataclass
 class Frame:
-    """One sensor period as received (SI records of hale_sitl.sensors.samples)."""
+    """One sensor period as received (SI records of hale_sitl.records)."""
 
     time_usec: int
     imu: object

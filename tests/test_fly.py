@@ -84,7 +84,7 @@ def test_autopilot_imports_nothing_of_the_plant():
     loaded = eval(out)
     forbidden = [m for m in loaded if not (m in ("hale_sitl", "hale_sitl.chunked", "hale_sitl.inputs")
                                             or m.startswith("hale_sitl.mavlink")
-                                            or m in ("hale_sitl.sensors", "hale_sitl.sensors.samples"))]
+                                            or m == "hale_sitl.records")]
     assert forbidden == [], forbidden
     assert "hale_sitl.mavlink.vehicle" in loaded  # the test can see what is imported
 

@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from hale_sitl.mavlink import HilLink  # noqa: E402
 from hale_sitl.runtime.recorder import read_truth  # noqa: E402
-from hale_sitl.sensors.samples import ImuSample  # noqa: E402
+from hale_sitl.records import ImuSample  # noqa: E402
 from tests.test_hil_loop import px4_client  # noqa: E402
 from tests.test_hil_loop_cli import wait_for_file  # noqa: E402
 

@@ -15,7 +15,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from hale_sitl.mavlink import codec, elastic, fastcodec, hil_payloads, wingsens
-from hale_sitl.sensors.samples import ActuatorCommand, ElasticSample, GpsSample, ImuSample, StateTruth
+from hale_sitl.records import ActuatorCommand, ElasticSample, GpsSample, ImuSample, StateTruth
 
 
 def _x(rng, shape=()):
@@ -261,7 +261,7 @@ import pickle, sys
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 from hale_sitl.mavlink import codec, elastic, wingsens
-from hale_sitl.sensors.samples import ActuatorCommand, ElasticSample, GpsSample, ImuSample, StateTruth
+from hale_sitl.records import ActuatorCommand, ElasticSample, GpsSample, ImuSample, StateTruth
 cases = pickle.load(open(sys.argv[1], "rb"))
 mav = M.MAVLink(None, srcSystem=7, srcComponent=3)
 out = []

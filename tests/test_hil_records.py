@@ -24,8 +24,8 @@ from pymavlink.dialects.v20 import common as M
 from hale_sitl import STANDARD_GRAVITY
 from hale_sitl.mavlink import codec, elastic, wingsens
 from hale_sitl.mavlink.framing import FrameParser, LinkCounters
-from hale_sitl.sensors.samples import record_maker
-from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth
+from hale_sitl.records import record_maker
+from hale_sitl.records import ElasticSample, GpsSample, ImuSample, StateTruth
 
 from .test_fastcodec import _pair, _random_args
 

@@ -97,7 +97,7 @@ def test_the_plain_lockstep_link_skips_late_answers_too():
     # stamped t or later, so a duplicate of the previous period's answer or a trim stamped with the
     # previous frame, read first, is skipped and counted; each period gets its own answer
     from hale_sitl.mavlink.hil import HilLink
-    from hale_sitl.sensors.samples import ImuSample
+    from hale_sitl.records import ImuSample
 
     z = np.zeros(3)
     link = HilLink("udpin:127.0.0.1:0")

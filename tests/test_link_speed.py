@@ -27,7 +27,7 @@ from hale_sitl.mavlink.fastcodec import LightMessage  # noqa: E402
 from hale_sitl.mavlink.framing import FrameParser, LinkCounters  # noqa: E402
 from hale_sitl.mavlink.tlog import TlogWriter  # noqa: E402
 from hale_sitl.mavlink.transport import open_link  # noqa: E402
-from hale_sitl.sensors.samples import ElasticSample  # noqa: E402
+from hale_sitl.records import ElasticSample  # noqa: E402
 
 
 def packed(msg, seq=0, sysid=7, compid=3):
@@ -186,7 +186,7 @@ def test_one_datagram_per_period_or_per_message(coalesce):
     import socket
 
     from hale_sitl.mavlink.hil import HilLink
-    from hale_sitl.sensors.samples import GpsSample, ImuSample
+    from hale_sitl.records import GpsSample, ImuSample
 
     hil = HilLink("udpin:127.0.0.1:0", coalesce=coalesce)
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

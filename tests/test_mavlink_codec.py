@@ -12,7 +12,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from hale_sitl.mavlink import channels, codec, elastic
-from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth
+from hale_sitl.records import ElasticSample, GpsSample, ImuSample, StateTruth
 
 
 def wire(msg):

@@ -25,7 +25,7 @@ from pymavlink.generator.mavcrc import x25crc  # noqa: E402
 
 from hale_sitl.mavlink import Parameter, ParameterStore, VehicleServices, VehicleSnapshot, open_link  # noqa: E402
 from hale_sitl.mavlink.vehicle import NavOutput  # noqa: E402
-from hale_sitl.sensors.samples import ImuSample, StateTruth  # noqa: E402
+from hale_sitl.records import ImuSample, StateTruth  # noqa: E402
 
 from .helpers import wait_until_mavsdk_health  # noqa: E402
 

@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from hale_sitl.mavlink import HilLink  # noqa: E402
 from hale_sitl.mavlink import codec  # noqa: E402
-from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth  # noqa: E402
+from hale_sitl.records import ElasticSample, GpsSample, ImuSample, StateTruth  # noqa: E402
 
 
 DT = 0.004  # 250 Hz

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from hale_sitl.mavlink import Parameter, ParameterStore, VehicleServices, VehicleSnapshot, open_link
-from hale_sitl.sensors.samples import StateTruth
+from hale_sitl.records import StateTruth
 
 from .helpers import Mavproxy, needs_mavproxy
 

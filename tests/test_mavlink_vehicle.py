@@ -20,7 +20,7 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from hale_sitl.mavlink import Parameter, ParameterStore, TlogWriter, VehicleServices, VehicleSnapshot, open_link  # noqa: E402
-from hale_sitl.sensors.samples import StateTruth  # noqa: E402
+from hale_sitl.records import StateTruth  # noqa: E402
 
 
 class Plant:

@@ -19,7 +19,7 @@ from hale_sitl.model.model import FlexibleAircraft
 from hale_sitl.runtime.actuators import ActuatorModel
 from hale_sitl.runtime.loop import RunLoop
 from hale_sitl.runtime.plant import Plant, PlantConfig
-from hale_sitl.sensors.samples import ImuSample
+from hale_sitl.records import ImuSample
 
 pytestmark = pytest.mark.xdist_group("plant_side_paths")
 

@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from hale_sitl.mavlink import Parameter, ParameterStore, VehicleServices, VehicleSnapshot, open_link  # noqa: E402
 from hale_sitl.mavlink.vehicle import REPLY_BURST, REPLY_RATE_PER_S  # noqa: E402
-from hale_sitl.sensors.samples import StateTruth  # noqa: E402
+from hale_sitl.records import StateTruth  # noqa: E402
 
 
 def snapshot():

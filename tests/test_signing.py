@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from hale_sitl.mavlink import Parameter, ParameterStore, VehicleServices, VehicleSnapshot, open_link  # noqa: E402
 from hale_sitl.mavlink.signing import exposure_warning, key_from_file, passphrase_to_key  # noqa: E402
-from hale_sitl.sensors.samples import StateTruth  # noqa: E402
+from hale_sitl.records import StateTruth  # noqa: E402
 
 from .helpers import Mavproxy, needs_mavproxy  # noqa: E402
 

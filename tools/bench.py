@@ -308,7 +308,7 @@ def period_stages_us(plant, n=400, truth_state=True, elastic_every=1):
 
 
 def _gps_of(plant):
-    from hale_sitl.sensors.samples import GpsSample
+    from hale_sitl.records import GpsSample
 
     tr = plant.output.truth
     return GpsSample(tr.time_s, tr.lat_deg, tr.lon_deg, tr.alt_m, tr.vel_ned_m_s)

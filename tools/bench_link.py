@@ -30,7 +30,7 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from hale_sitl.mavlink import fastcodec, hil_payloads  # noqa: E402
 from hale_sitl.mavlink.hil import HilLink  # noqa: E402
-from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth  # noqa: E402
+from hale_sitl.records import ElasticSample, GpsSample, ImuSample, StateTruth  # noqa: E402
 
 
 def records(rng):

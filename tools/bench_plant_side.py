@@ -196,7 +196,7 @@ def offline_run(feedback: str, periods: int, tracer: Tracer) -> dict:
     from hale_sitl.mavlink.tlog import TlogWriter
     from hale_sitl.runtime.loop import RunLoop
     from hale_sitl.runtime.plant import PlantConfig, make_plant
-    from hale_sitl.sensors.samples import ActuatorCommand
+    from hale_sitl.records import ActuatorCommand
 
     with tempfile.TemporaryDirectory() as d:
         plant = make_plant(PlantConfig(), log_dir=d)

@@ -2,7 +2,7 @@
 HIL link of the plant and the shared vehicle services of the GCS link.
 
 Physics never imports this package; this package imports only
-:mod:`hale_sitl.sensors.samples`, pymavlink and numpy.  See docs/mavlink.md.
+:mod:`hale_sitl.records`, pymavlink and numpy.  See docs/mavlink.md.
 """
 
 from .channels import CHANNEL_NAMES, decode_actuators

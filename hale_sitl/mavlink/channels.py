@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from hale_sitl.sensors.samples import ActuatorCommand, record_maker
+from hale_sitl.records import ActuatorCommand, record_maker
 
 THRUST_PAIR_1 = 0
 THRUST_PAIR_2 = 1

@@ -1,6 +1,6 @@
 """SI records <-> MAVLink messages: the only place wire units appear.
 
-Every encoder is a pure function of an SI record (``hale_sitl.sensors.samples``)
+Every encoder is a pure function of an SI record (``hale_sitl.records``)
 returning a pymavlink message object; nothing here opens a socket or reads a
 clock.  Wire units: lat/lon [degE7], altitude [mm], velocity [cm/s], course
 and heading [cdeg], pressure [hPa], acceleration in HIL_STATE_QUATERNION [mG],
@@ -18,7 +18,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from hale_sitl import STANDARD_GRAVITY
-from hale_sitl.sensors.samples import GpsSample, ImuSample, StateTruth, record_maker
+from hale_sitl.records import GpsSample, ImuSample, StateTruth, record_maker
 
 from . import channels
 

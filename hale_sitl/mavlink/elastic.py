@@ -21,7 +21,7 @@ import operator
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from hale_sitl.sensors.samples import ElasticSample, record_maker
+from hale_sitl.records import ElasticSample, record_maker
 
 from .codec import FLOAT64, time_usec
 

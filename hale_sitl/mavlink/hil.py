@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from hale_sitl.sensors.samples import ActuatorCommand, ElasticSample, GpsSample, ImuSample, StateTruth
+from hale_sitl.records import ActuatorCommand, ElasticSample, GpsSample, ImuSample, StateTruth
 
 from . import channels, codec, elastic, fastcodec, hil_payloads, wingsens
 from .streams import StreamScheduler

@@ -57,7 +57,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 import hale_sitl
-from hale_sitl.sensors.samples import ImuSample, StateTruth
+from hale_sitl.records import ImuSample, StateTruth
 
 from . import codec
 from .params import ParameterStore

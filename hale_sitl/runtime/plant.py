@@ -70,7 +70,7 @@ from hale_sitl.environment.atmosphere import STANDARD_GRAVITY, Air, IsaTable, en
 from hale_sitl.sensors.geodesy import GeodeticOrigin
 from hale_sitl.sensors.airdata import RHO0_KG_M3
 from hale_sitl.sensors.models import SensorConfig, SensorSuite, quaternion_from_euler
-from hale_sitl.sensors.samples import ElasticSample, GpsSample, ImuSample, StateTruth, record_maker
+from hale_sitl.records import ElasticSample, GpsSample, ImuSample, StateTruth, record_maker
 
 from . import period as _period
 from .actuators import ActuatorModel

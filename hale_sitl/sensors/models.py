@@ -43,7 +43,7 @@ from hale_sitl.model.dynamics import euler_dcm
 
 from .airdata import KELVIN, RHO0_KG_M3, Air, IsaTable, isa_table
 from .geodesy import GeodeticOrigin
-from .samples import ElasticSample, GpsSample, ImuSample, StateTruth
+from hale_sitl.records import ElasticSample, GpsSample, ImuSample, StateTruth
 from .wing import WingSensors, WingSensorSet
 
 NOISE_BLOCK = 250

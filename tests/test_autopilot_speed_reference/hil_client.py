@@ -27,7 +27,7 @@ REQUEST_RETRY_S = 0.5
 
 @dataclass
 class Frame:
-    """One sensor period as received (SI records of hale_sitl.sensors.samples)."""
+    """One sensor period as received (SI records of hale_sitl.records)."""
 
     time_usec: int
     imu: object
