@@ -261,7 +261,7 @@ import pickle, sys
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 from hale_sitl.mavlink import codec, elastic, wingsens
-from hale_sitl.records import ActuatorCommand, ElasticSample, GpsSample, ImuSample, StateTruth
+from hale_sitl.sensors.samples import ActuatorCommand, ElasticSample, GpsSample, ImuSample, StateTruth  # the reference tree's path
 cases = pickle.load(open(sys.argv[1], "rb"))
 mav = M.MAVLink(None, srcSystem=7, srcComponent=3)
 out = []
