@@ -151,6 +151,7 @@ class ActuatorModel:
         self.lower = np.where(is_thrust, 0.0, -1.0)
         self.upper = np.ones(N_INPUTS)
         self._bounds = (self.lower.tolist(), self.upper.tolist())  # set_command's in-range test
+        assert N_INPUTS == 7, "set_command's in-range test compares 7 channels one by one"
         self.tau = np.where(is_thrust, thrust_tau_s, surface_tau_s)
         self.rate = np.where(is_thrust, thrust_rate, surface_rate) * scale
         self.u = np.array(u0, dtype=float)
