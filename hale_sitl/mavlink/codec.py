@@ -151,15 +151,6 @@ def encode_hil_sensor(imu: ImuSample, fields_updated: int = HIL_SENSOR_ALL, sens
     return mavlink.MAVLink_hil_sensor_message(*hil_sensor_fields(time_usec(imu.time_s), imu, fields_updated, sensor_id))
 
 
-def decode_hil_sensor(msg) -> ImuSample:
-    """``HIL_SENSOR`` -> ImuSample (SI; all fields, fresh or not)."""
-    return _IMU(msg.time_usec * 1e-6,
-                np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float),
-                np.array([msg.xgyro, msg.ygyro, msg.zgyro], dtype=float),
-                np.array([msg.xmag, msg.ymag, msg.zmag], dtype=float),
-                msg.abs_pressure * PA_PER_HPA, msg.diff_pressure * PA_PER_HPA, msg.pressure_alt, msg.temperature)
-
-
 # the received records of every sensor period, without the frozen dataclasses' __init__ (the same fields)
 _IMU, _GPS, _TRUTH = record_maker(ImuSample), record_maker(GpsSample), record_maker(StateTruth)
 
@@ -181,14 +172,6 @@ def encode_hil_gps(gps: GpsSample, sensor_id: int = 0):
     return mavlink.MAVLink_hil_gps_message(*hil_gps_fields(gps, sensor_id))
 
 
-def decode_hil_gps(msg) -> GpsSample:
-    """``HIL_GPS`` -> GpsSample (SI)."""
-    # float(int) * 1e-2 per component: numpy's float64 array of the ints times 1e-2, the same numbers
-    return _GPS(msg.time_usec * 1e-6, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
-                np.array([float(msg.vn) * 1e-2, float(msg.ve) * 1e-2, float(msg.vd) * 1e-2]),
-                msg.eph * 1e-2, msg.epv * 1e-2, msg.fix_type, msg.satellites_visible)
-
-
 def hil_state_quaternion_fields(truth: StateTruth) -> tuple:
     """``HIL_STATE_QUATERNION``'s field values for ``truth`` (see :func:`encode_hil_state_quaternion`)."""
     v, w, a = _f(truth.vel_ned_m_s), _f(truth.omega_b_rad_s), _f(truth.accel_b_m_s2)
@@ -207,24 +190,9 @@ def encode_hil_state_quaternion(truth: StateTruth):
     return mavlink.MAVLink_hil_state_quaternion_message(*hil_state_quaternion_fields(truth))
 
 
-def decode_hil_state_quaternion(msg) -> StateTruth:
-    """``HIL_STATE_QUATERNION`` -> StateTruth (SI; Euler angles from the
-    quaternion)."""
-    qw, qx, qy, qz = (float(v) for v in msg.attitude_quaternion)
-    g = G0_M_S2
-    # each component as numpy's float64 arithmetic on the arrays gave it (float(int) * 1e-2;
-    # (float(int) * G0) * 1e-3): the same numbers, without the arrays' per-call overhead
-    return _TRUTH(msg.time_usec * 1e-6, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
-                  np.array([float(msg.vx) * 1e-2, float(msg.vy) * 1e-2, float(msg.vz) * 1e-2]),
-                  np.array([qw, qx, qy, qz]),
-                  np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float),
-                  np.array([float(msg.xacc) * g * 1e-3, float(msg.yacc) * g * 1e-3, float(msg.zacc) * g * 1e-3]),
-                  msg.true_airspeed * 1e-2, msg.ind_airspeed * 1e-2, _euler(qw, qx, qy, qz))
-
-
-# Decoders of the same three messages from their payload's values in wire order (a light record's
-# ``wire_fields()``, hale_sitl.mavlink.fastcodec): the records above, the same arithmetic on the
-# same numbers, without a message object's attributes (the autopilot's receiving end).
+# Decoders of HIL_SENSOR, HIL_GPS and HIL_STATE_QUATERNION from their payload's values in wire order
+# (a light record's ``wire_fields()``, hale_sitl.mavlink.fastcodec: the autopilot's receiving end,
+# without a message object's attributes); the decoders of message objects below read the same values.
 _WIRE_ORDER = {
     mavlink.MAVLink_hil_sensor_message: ("time_usec", "xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag",
                                          "ymag", "zmag", "abs_pressure", "diff_pressure", "pressure_alt",
@@ -256,7 +224,7 @@ def decode_hil_gps_wire(w) -> GpsSample:
 def decode_hil_state_quaternion_wire(w) -> StateTruth:
     """:func:`decode_hil_state_quaternion` of ``HIL_STATE_QUATERNION``'s values in wire order
     (the quaternion is w[1:5])."""
-    qw, qx, qy, qz = w[1], w[2], w[3], w[4]  # (floats: struct's "f")
+    qw, qx, qy, qz = float(w[1]), float(w[2]), float(w[3]), float(w[4])
     g = G0_M_S2
     return _TRUTH(w[0] * 1e-6, w[8] * 1e-7, w[9] * 1e-7, w[10] * 1e-3,
                   np.array([float(w[11]) * 1e-2, float(w[12]) * 1e-2, float(w[13]) * 1e-2]),
@@ -264,6 +232,37 @@ def decode_hil_state_quaternion_wire(w) -> StateTruth:
                   np.array(w[5:8], dtype=float),
                   np.array([float(w[16]) * g * 1e-3, float(w[17]) * g * 1e-3, float(w[18]) * g * 1e-3]),
                   w[15] * 1e-2, w[14] * 1e-2, _euler(qw, qx, qy, qz))
+
+
+def _wire_values(msg) -> list:
+    """A message's field values in wire order (``ordered_fieldnames``, array fields flattened): what
+    the ``decode_*_wire`` functions read, for a pymavlink message object or a light record."""
+    wire_fields = getattr(msg, "wire_fields", None)
+    if wire_fields is not None:  # a light record (hale_sitl.mavlink.fastcodec): its unpacked payload
+        return wire_fields()
+    out = []
+    for name in msg.ordered_fieldnames:
+        v = getattr(msg, name)
+        if isinstance(v, (list, tuple, np.ndarray)):
+            out.extend(v)
+        else:
+            out.append(v)
+    return out
+
+
+def decode_hil_sensor(msg) -> ImuSample:
+    """``HIL_SENSOR`` -> ImuSample (SI; all fields, fresh or not)."""
+    return decode_hil_sensor_wire(_wire_values(msg))
+
+
+def decode_hil_gps(msg) -> GpsSample:
+    """``HIL_GPS`` -> GpsSample (SI)."""
+    return decode_hil_gps_wire(_wire_values(msg))
+
+
+def decode_hil_state_quaternion(msg) -> StateTruth:
+    """``HIL_STATE_QUATERNION`` -> StateTruth (SI; Euler angles from the quaternion)."""
+    return decode_hil_state_quaternion_wire(_wire_values(msg))
 
 
 # ------------------------------------------------------------- GCS streams
